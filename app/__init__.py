@@ -1,0 +1,1 @@
+"""pavetrace: road profiles, speed bumps and potholes from the phones of ordinary drivers."""

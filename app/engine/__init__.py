@@ -1,0 +1,42 @@
+"""The road-profile engine: pure functions over numpy arrays (no I/O, no web, no database).
+
+From a phone recording to the road under the car: vertical acceleration at any
+orientation, denoising, double integration, SSI-Cov identification of the car,
+SMND deconvolution, time to distance, deechoing, anomaly detection and IRI.
+"""
+
+from app.engine.recording import (
+    Accelerometer,
+    Gps,
+    Recording,
+    RecordingError,
+    VehicleHints,
+    make_recording,
+    validate,
+)
+from app.engine.results import (
+    Anomaly,
+    Diagnostics,
+    Profile,
+    RoughnessSegment,
+    StabilizationDiagram,
+    TripResult,
+    VehicleParameters,
+)
+
+__all__ = [
+    "Accelerometer",
+    "Anomaly",
+    "Diagnostics",
+    "Gps",
+    "Profile",
+    "Recording",
+    "RecordingError",
+    "RoughnessSegment",
+    "StabilizationDiagram",
+    "TripResult",
+    "VehicleHints",
+    "VehicleParameters",
+    "make_recording",
+    "validate",
+]

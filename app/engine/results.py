@@ -1,0 +1,131 @@
+"""The engine's output: frozen dataclasses with named fields."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+AnomalyType = Literal["speed_bump", "pothole"]
+#: Where the vehicle parameters came from: identified on this recording, the
+#: prior given with it (for example the vehicle's estimate from earlier trips), or a default.
+ParameterSource = Literal["recording", "prior", "default"]
+
+
+@dataclass(frozen=True)
+class VehicleParameters:
+    """The equivalent SDOF car used for SMND, and where it came from."""
+
+    natural_frequency_hz: float
+    damping_ratio: float
+    source: ParameterSource
+    wheelbase_m: float | None
+    wheelbase_source: ParameterSource | None
+    #: Interquartile spread of the window estimates (NaN when not identified here).
+    frequency_spread_hz: float = float("nan")
+    damping_spread: float = float("nan")
+    #: Number of ordinary-driving windows the identification rests on.
+    windows: int = 0
+    #: Seconds of ordinary driving the identification rests on.
+    identified_seconds: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class Profile:
+    """The road under the car on a uniform distance grid.
+
+    ``displacement_m`` is the double-integrated body displacement (what the phone
+    moved), ``smnd_m`` the road after SMND with the echo still in it, and
+    ``elevation_m`` the deechoed road profile. NaN marks grid points in a gap
+    between parts of the recording.
+    """
+
+    distance_m: np.ndarray
+    elevation_m: np.ndarray
+    lat: np.ndarray
+    lon: np.ndarray
+    t: np.ndarray
+    speed_mps: np.ndarray
+    displacement_m: np.ndarray
+    smnd_m: np.ndarray
+
+    @property
+    def spacing_m(self) -> float:
+        return float(self.distance_m[1] - self.distance_m[0]) if self.distance_m.size > 1 else 0.0
+
+
+@dataclass(frozen=True)
+class Anomaly:
+    """A segment where the profile leaves its local baseline."""
+
+    type: AnomalyType
+    height_m: float  # signed: positive up (bump), negative down (pothole)
+    length_m: float
+    start_m: float
+    end_m: float
+    centre_m: float
+    lat: float
+    lon: float
+    start_lat: float
+    start_lon: float
+    end_lat: float
+    end_lon: float
+    speed_mps: float
+    confidence: float  # 0..1
+    t: float  # time (s, the recording's clock) at the centre
+
+
+@dataclass(frozen=True)
+class RoughnessSegment:
+    """IRI of the estimated profile over one stretch (ASTM E1926)."""
+
+    start_m: float
+    end_m: float
+    iri_m_per_km: float
+    lat: float
+    lon: float
+
+
+@dataclass(frozen=True, eq=False)
+class StabilizationDiagram:
+    """All poles of an SSI-Cov run over a range of model orders.
+
+    One entry per pole: its model order, frequency (Hz), damping ratio and whether
+    it is stable (frequency and damping agree with the next-lower order within
+    the tolerances).
+    """
+
+    order: np.ndarray
+    frequency_hz: np.ndarray
+    damping_ratio: np.ndarray
+    stable: np.ndarray
+    #: The chosen body mode (NaN when none was found).
+    chosen_frequency_hz: float = float("nan")
+    chosen_damping_ratio: float = float("nan")
+
+
+@dataclass(frozen=True, eq=False)
+class Diagnostics:
+    """What the engine found on the way, for people and plots."""
+
+    stabilization: StabilizationDiagram | None
+    echo_lag_m: float
+    echo_ratio: float
+    echo_source: ParameterSource
+    parts: int
+    sample_rate_hz: float
+    warnings: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True, eq=False)
+class TripResult:
+    """Everything the engine computes from one recording."""
+
+    vehicle: VehicleParameters
+    profile: Profile
+    anomalies: tuple[Anomaly, ...]
+    roughness: tuple[RoughnessSegment, ...]
+    diagnostics: Diagnostics
+    distance_m: float
+    duration_s: float

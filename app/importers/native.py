@@ -1,0 +1,166 @@
+"""The project's own JSON: the body of ``POST /v1/trips`` and the input of ``pavetrace process``.
+
+::
+
+    {"client_trip_id": "unique for this device",
+     "vehicle": {"id": "my-car", "wheelbase_m": 2.7},
+     "accelerometer": {"t": [...], "x": [...], "y": [...], "z": [...]},
+     "location": {"t": [...], "lat": [...], "lon": [...], "speed": [...], "accuracy": [...]}}
+
+Times are Unix seconds, acceleration m/s^2 in the phone's frame with gravity
+included; speed (m/s) and accuracy (m) may be left out or hold nulls.
+"""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from app.engine.recording import Recording, VehicleHints, make_recording
+
+
+def _finite(values: list[float], name: str) -> list[float]:
+    for i, v in enumerate(values):
+        if not math.isfinite(v):
+            raise ValueError(f"{name}[{i}] is not a finite number")
+    return values
+
+
+class NativeVehicle(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    id: str | None = Field(default=None, min_length=1, max_length=100)
+    wheelbase_m: float | None = Field(default=None, ge=1.0, le=8.0)
+    natural_frequency_hz: float | None = Field(default=None, gt=0.3, lt=5.0)
+    damping_ratio: float | None = Field(default=None, gt=0.0, lt=1.0)
+
+
+class NativeAccelerometer(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    t: list[float] = Field(min_length=2)
+    x: list[float]
+    y: list[float]
+    z: list[float]
+
+    @model_validator(mode="after")
+    def _check(self) -> NativeAccelerometer:
+        n = len(self.t)
+        for name in ("x", "y", "z"):
+            if len(getattr(self, name)) != n:
+                raise ValueError(
+                    f"accelerometer.{name} has {len(getattr(self, name))} values "
+                    f"but accelerometer.t has {n}"
+                )
+            _finite(getattr(self, name), f"accelerometer.{name}")
+        _finite(self.t, "accelerometer.t")
+        return self
+
+
+class NativeLocation(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    t: list[float] = Field(min_length=1)
+    lat: list[float]
+    lon: list[float]
+    speed: list[float | None] | None = None
+    accuracy: list[float | None] | None = None
+
+    @field_validator("lat")
+    @classmethod
+    def _lat(cls, v: list[float]) -> list[float]:
+        _finite(v, "location.lat")
+        for i, x in enumerate(v):
+            if not -90.0 <= x <= 90.0:
+                raise ValueError(f"location.lat[{i}] = {x} lies outside -90..90")
+        return v
+
+    @field_validator("lon")
+    @classmethod
+    def _lon(cls, v: list[float]) -> list[float]:
+        _finite(v, "location.lon")
+        for i, x in enumerate(v):
+            if not -180.0 <= x <= 180.0:
+                raise ValueError(f"location.lon[{i}] = {x} lies outside -180..180")
+        return v
+
+    @model_validator(mode="after")
+    def _check(self) -> NativeLocation:
+        n = len(self.t)
+        _finite(self.t, "location.t")
+        for name in ("lat", "lon", "speed", "accuracy"):
+            values = getattr(self, name)
+            if values is not None and len(values) != n:
+                raise ValueError(f"location.{name} has {len(values)} values but location.t has {n}")
+        for name in ("speed", "accuracy"):
+            values = getattr(self, name)
+            if values is not None:
+                for i, v in enumerate(values):
+                    if v is not None and (not math.isfinite(v) or v < 0):
+                        raise ValueError(f"location.{name}[{i}] must be a finite number >= 0 or null")
+        return self
+
+
+class NativeTrip(BaseModel):
+    """One trip in the project's own JSON format."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    client_trip_id: str = Field(min_length=1, max_length=200)
+    vehicle: NativeVehicle | None = None
+    accelerometer: NativeAccelerometer
+    location: NativeLocation
+
+
+def to_recording(trip: NativeTrip) -> Recording:
+    """Turn a validated upload into the engine's :class:`Recording` (raises RecordingError)."""
+    acc, loc = trip.accelerometer, trip.location
+    v = trip.vehicle or NativeVehicle()
+    return make_recording(
+        t=acc.t,
+        xyz=list(zip(acc.x, acc.y, acc.z, strict=True)),
+        gps_t=loc.t,
+        lat=loc.lat,
+        lon=loc.lon,
+        speed=loc.speed,
+        accuracy=loc.accuracy,
+        vehicle=VehicleHints(
+            wheelbase_m=v.wheelbase_m,
+            natural_frequency_hz=v.natural_frequency_hz,
+            damping_ratio=v.damping_ratio,
+        ),
+    )
+
+
+def from_recording(rec: Recording, *, client_trip_id: str, vehicle_id: str | None = None) -> dict:
+    """The project's JSON for a :class:`Recording` (what a phone client uploads)."""
+    acc, gps = rec.accelerometer, rec.gps
+
+    def nullable(a):
+        return [None if not math.isfinite(x) else round(float(x), 3) for x in a]
+
+    body: dict = {
+        "client_trip_id": client_trip_id,
+        "accelerometer": {
+            "t": [round(float(x), 4) for x in acc.t],
+            "x": [round(float(x), 5) for x in acc.xyz[:, 0]],
+            "y": [round(float(x), 5) for x in acc.xyz[:, 1]],
+            "z": [round(float(x), 5) for x in acc.xyz[:, 2]],
+        },
+        "location": {
+            "t": [round(float(x), 3) for x in gps.t],
+            "lat": [round(float(x), 8) for x in gps.lat],
+            "lon": [round(float(x), 8) for x in gps.lon],
+            "speed": nullable(gps.speed),
+            "accuracy": nullable(gps.accuracy),
+        },
+    }
+    vehicle = {}
+    if vehicle_id is not None:
+        vehicle["id"] = vehicle_id
+    if rec.vehicle.wheelbase_m is not None:
+        vehicle["wheelbase_m"] = rec.vehicle.wheelbase_m
+    if vehicle:
+        body["vehicle"] = vehicle
+    return body
