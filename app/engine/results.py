@@ -74,6 +74,8 @@ class Anomaly:
     speed_mps: float
     confidence: float  # 0..1
     t: float  # time (s, the recording's clock) at the centre
+    #: GPS horizontal accuracy (m) at the centre; NaN when the phone gave none.
+    position_accuracy_m: float = float("nan")
 
 
 @dataclass(frozen=True)
