@@ -1,0 +1,317 @@
+"""International Roughness Index (IRI) of a longitudinal road profile.
+
+The IRI is the average rectified suspension slope of the "golden car", a quarter
+car with fixed parameters driven over the profile at 80 km/h, in m/km. This
+module follows ASTM E1926 and Sayers (1995): the golden car's state-transition
+matrices for the profile's sample spacing, a 250 mm moving average of the
+profile, and an initial state taken from the profile's slope over its first 11 m.
+
+References
+----------
+.. [1] ASTM E1926, "Standard Practice for Computing International Roughness Index
+   of Roads from Longitudinal Profile Measurements".
+.. [2] M. W. Sayers, "On the calculation of International Roughness Index from
+   longitudinal road profile", Transportation Research Record 1501, 1995, pp. 1-12.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import expm
+
+#: Golden-car parameters per unit sprung mass (ASTM E1926; Sayers 1995, eq. 1-4):
+#: tyre stiffness k1, suspension stiffness k2 (1/s^2), suspension damping c (1/s)
+#: and the unsprung-to-sprung mass ratio mu.
+GOLDEN_K1 = 653.0
+GOLDEN_K2 = 63.3
+GOLDEN_C = 6.0
+GOLDEN_MU = 0.15
+#: The golden car's speed, 80 km/h, in m/s.
+GOLDEN_SPEED_MPS = 80.0 / 3.6
+#: Base length of the moving average applied to the profile (m).
+MOVING_AVERAGE_M = 0.25
+#: Length of profile whose slope initialises the golden car (m).
+INIT_LENGTH_M = 11.0
+
+
+def golden_car_system() -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time state-space matrices of the golden car.
+
+    The state is ``z = (z_s, z_s', z_u, z_u')``: sprung-mass displacement and
+    velocity, unsprung-mass displacement and velocity, driven by the road
+    elevation ``y`` through the tyre: ``z' = A z + B y``.
+
+    Returns
+    -------
+    A : (4, 4) ndarray
+    B : (4,) ndarray
+
+    References
+    ----------
+    Sayers (1995), equations 1 to 4; ASTM E1926, section 7.
+    """
+    k1, k2, c, mu = GOLDEN_K1, GOLDEN_K2, GOLDEN_C, GOLDEN_MU
+    a = np.array(
+        [
+            [0.0, 1.0, 0.0, 0.0],
+            [-k2, -c, k2, c],
+            [0.0, 0.0, 0.0, 1.0],
+            [k2 / mu, c / mu, -(k1 + k2) / mu, -c / mu],
+        ]
+    )
+    b = np.array([0.0, 0.0, 0.0, k1 / mu])
+    return a, b
+
+
+def golden_car_matrices(dx_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """State-transition matrices of the golden car for a profile spacing ``dx_m``.
+
+    With ``dt = dx / v`` at v = 80 km/h, ``ST = expm(A dt)`` and
+    ``PR = A^-1 (ST - I) B``, so that one step over an interval of constant input
+    slope is ``z[i] = ST z[i-1] + PR y'[i]``.
+
+    Parameters
+    ----------
+    dx_m : float
+        Sample spacing of the profile (m), positive.
+
+    Returns
+    -------
+    ST : (4, 4) ndarray
+    PR : (4,) ndarray
+
+    References
+    ----------
+    Sayers (1995), equations 5 to 8 and Table 1 (the values for dx = 0.25 m).
+
+    Examples
+    --------
+    >>> st, pr = golden_car_matrices(0.25)
+    >>> round(float(st[0, 0]), 7), round(float(pr[3]), 4)
+    (0.9966071, 35.7926)
+    """
+    dx = _check_spacing(dx_m)
+    a, b = golden_car_system()
+    st = expm(a * (dx / GOLDEN_SPEED_MPS))
+    pr = np.linalg.solve(a, (st - np.eye(4)) @ b)
+    return st, pr
+
+
+def golden_car_response(frequency_rad_s: np.ndarray | float) -> np.ndarray:
+    """Complex gain from road elevation to suspension stroke ``z_s - z_u``.
+
+    Evaluates ``H(j w) = (C (j w I - A)^-1 B)`` with ``C = (1, 0, -1, 0)``; the same
+    gain maps the road's slope to the suspension's slope, whose rectified mean is
+    the IRI.
+
+    Parameters
+    ----------
+    frequency_rad_s : float or ndarray
+        Temporal angular frequency (rad/s) at the golden car's 80 km/h.
+
+    Returns
+    -------
+    ndarray of complex
+    """
+    a, b = golden_car_system()
+    c_out = np.array([1.0, 0.0, -1.0, 0.0])
+    w = np.atleast_1d(np.asarray(frequency_rad_s, dtype=float))
+    m = 1j * w[:, None, None] * np.eye(4) - a
+    h = np.linalg.solve(m, np.broadcast_to(b, (w.size, 4))[..., None])[..., 0] @ c_out
+    return h.reshape(np.shape(frequency_rad_s))
+
+
+def rectified_slope(elevation_m: np.ndarray, dx_m: float) -> np.ndarray:
+    """Rectified suspension slope ``|z1 - z3|`` of the golden car over a profile (m/m).
+
+    One value per smoothed slope interval of the profile; the IRI is their mean
+    (times 1000 for m/km). The profile is smoothed by a 250 mm moving average
+    when ``dx_m`` < 0.25 m (applied, as ASTM E1926 does, as the slope over a
+    base of ``round(0.25 / dx)`` samples), and the car starts from the slope over
+    the first 11 m: ``z1 = z3 = slope``, ``z2 = z4 = 0``.
+
+    Parameters
+    ----------
+    elevation_m : (n,) array_like
+        Profile elevation (m) at uniform spacing ``dx_m``, all finite, at least
+        11 m long.
+    dx_m : float
+        Sample spacing (m).
+
+    Returns
+    -------
+    (n - base,) ndarray
+        ``|z1 - z3|`` after each interval, where ``base = max(1, round(0.25 / dx))``.
+
+    Raises
+    ------
+    ValueError
+        If the profile is not one-dimensional, holds NaN or infinity, or is
+        shorter than 11 m.
+
+    References
+    ----------
+    ASTM E1926, sections 7 and 8; Sayers (1995), equations 9 to 13.
+    """
+    dx = _check_spacing(dx_m)
+    p = np.asarray(elevation_m, dtype=float)
+    if p.ndim != 1:
+        raise ValueError(f"elevation_m must be one-dimensional, got shape {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("elevation_m holds NaN or infinite values; split the profile at gaps")
+    i11 = max(1, int(round(INIT_LENGTH_M / dx)))
+    base = max(1, int(round(MOVING_AVERAGE_M / dx)))
+    if p.size <= max(i11, base):
+        raise ValueError(
+            f"the profile is {(p.size - 1) * dx:.2f} m long; IRI needs more than "
+            f"{INIT_LENGTH_M:g} m (the golden car starts from the slope over the first 11 m)"
+        )
+    slope = (p[base:] - p[:-base]) / (base * dx)
+    st, pr = golden_car_matrices(dx)
+    z0 = (p[i11] - p[0]) / (i11 * dx)
+    z = _propagate(st, pr, slope, np.array([z0, 0.0, z0, 0.0]))
+    return np.abs(z[:, 0] - z[:, 2])
+
+
+def iri(elevation_m: np.ndarray, dx_m: float) -> float:
+    """International Roughness Index of a profile, in m/km.
+
+    Parameters
+    ----------
+    elevation_m : (n,) array_like
+        Profile elevation (m) at uniform spacing ``dx_m``, finite, longer than 11 m.
+    dx_m : float
+        Sample spacing (m).
+
+    Returns
+    -------
+    float
+        IRI in m/km (equivalently mm/m).
+
+    References
+    ----------
+    ASTM E1926; Sayers (1995).
+
+    Examples
+    --------
+    >>> x = np.arange(0.0, 200.0, 0.25)
+    >>> iri(0.01 * x, 0.25)  # a constant grade is not rough
+    0.0
+    """
+    return float(np.mean(rectified_slope(elevation_m, dx_m)) * 1000.0)
+
+
+def iri_segments(
+    distance_m: np.ndarray,
+    elevation_m: np.ndarray,
+    segment_m: float = 100.0,
+    *,
+    min_length_m: float = 20.0,
+) -> list[tuple[float, float, float]]:
+    """IRI over consecutive stretches of a profile that may hold NaN gaps.
+
+    The profile is cut into runs of finite samples; the golden car runs over each
+    run continuously (initialised on the run's first 11 m) and its rectified
+    slope is averaged over each ``segment_m`` stretch, the stretches being
+    counted from ``distance_m[0]``. A stretch that a gap crosses is split into the
+    pieces on either side of it; a piece shorter than ``min_length_m`` (or a run
+    shorter than 11 m) gives no value.
+
+    Parameters
+    ----------
+    distance_m : (n,) array_like
+        Uniformly spaced, increasing distance along the road (m).
+    elevation_m : (n,) array_like
+        Profile elevation (m); NaN marks missing samples.
+    segment_m : float, default 100.0
+        Length of the reporting stretches (m).
+    min_length_m : float, default 20.0
+        Shortest piece of valid profile that gets an IRI (m); at least 11 m.
+
+    Returns
+    -------
+    list of (start_m, end_m, iri_m_per_km)
+        One entry per stretch (or piece of a stretch), in order of distance.
+
+    Raises
+    ------
+    ValueError
+        If the arrays differ in shape, the distance is not uniformly increasing,
+        or a length is not positive.
+
+    References
+    ----------
+    ASTM E1926, section 8 (IRI over sections of a long profile).
+    """
+    d = np.asarray(distance_m, dtype=float)
+    p = np.asarray(elevation_m, dtype=float)
+    if d.ndim != 1 or d.shape != p.shape:
+        raise ValueError(
+            f"distance_m and elevation_m must be 1-D of one length, got {d.shape} and {p.shape}"
+        )
+    if not segment_m > 0 or not np.isfinite(segment_m):
+        raise ValueError(f"segment_m must be positive, got {segment_m}")
+    if not min_length_m >= INIT_LENGTH_M:
+        raise ValueError(f"min_length_m must be at least {INIT_LENGTH_M:g} m, got {min_length_m}")
+    if d.size < 2:
+        return []
+    if not np.all(np.isfinite(d)):
+        raise ValueError("distance_m holds NaN or infinite values")
+    steps = np.diff(d)
+    dx = float(np.mean(steps))
+    if not dx > 0 or np.max(np.abs(steps - dx)) > 1e-6 * max(dx, 1.0) + 1e-9:
+        raise ValueError("distance_m must increase in uniform steps")
+
+    base = max(1, int(round(MOVING_AVERAGE_M / dx)))
+    i11 = max(1, int(round(INIT_LENGTH_M / dx)))
+    out: list[tuple[float, float, float]] = []
+    for lo, hi in _finite_runs(p):
+        if hi - lo <= max(i11, base):
+            continue
+        rs = rectified_slope(p[lo:hi], dx)
+        # Each value belongs to the interval [d[i], d[i + base]]; place it at its middle.
+        centre = d[lo : hi - base] + 0.5 * base * dx
+        index = np.floor((centre - d[0]) / segment_m).astype(np.int64)
+        edges = np.flatnonzero(np.diff(index)) + 1
+        for chunk in np.split(np.arange(rs.size), edges):
+            k = int(index[chunk[0]])
+            start = max(d[0] + k * segment_m, float(d[lo]))
+            end = min(d[0] + (k + 1) * segment_m, float(d[hi - 1]))
+            if end - start + 1e-9 < min_length_m:
+                continue
+            out.append((float(start), float(end), float(np.mean(rs[chunk]) * 1000.0)))
+    return out
+
+
+def _check_spacing(dx_m: float) -> float:
+    dx = float(dx_m)
+    if not np.isfinite(dx) or dx <= 0:
+        raise ValueError(f"the profile spacing dx_m must be positive, got {dx_m}")
+    return dx
+
+
+def _finite_runs(p: np.ndarray) -> list[tuple[int, int]]:
+    """Half-open index ranges of the runs of finite values in ``p``."""
+    ok = np.concatenate(([False], np.isfinite(p), [False]))
+    change = np.flatnonzero(np.diff(ok.astype(np.int8)))
+    return list(zip(change[::2].tolist(), change[1::2].tolist(), strict=True))
+
+
+def _propagate(st: np.ndarray, pr: np.ndarray, u: np.ndarray, z0: np.ndarray) -> np.ndarray:
+    """States after each step of ``z[i] = ST z[i-1] + PR u[i]``, from ``z0``.
+
+    Runs as a linear filter per state (scipy.signal.lfilter on the diagonalised
+    system) so that long profiles cost a few vectorised passes, not a Python loop.
+    """
+    from scipy.signal import lfilter
+
+    evals, vecs = np.linalg.eig(st)
+    inv = np.linalg.inv(vecs)
+    q_in = inv @ pr  # input gain in modal coordinates
+    q0 = inv @ z0.astype(complex)
+    q = np.empty((u.size, 4), dtype=complex)
+    for j in range(4):
+        # q_j[i] = evals_j q_j[i-1] + q_in_j u[i], with q_j[-1] = q0_j.
+        zi = np.array([evals[j] * q0[j]])
+        q[:, j], _ = lfilter([q_in[j]], [1.0, -evals[j]], u.astype(complex), zi=zi)
+    return (q @ vecs.T).real
