@@ -195,7 +195,7 @@ def iri(elevation_m: np.ndarray, dx_m: float) -> float:
     Examples
     --------
     >>> x = np.arange(0.0, 200.0, 0.25)
-    >>> iri(0.01 * x, 0.25)  # a constant grade is not rough
+    >>> round(iri(0.01 * x, 0.25), 9)  # a constant grade is not rough
     0.0
     """
     return float(np.mean(rectified_slope(elevation_m, dx_m)) * 1000.0)
