@@ -1,0 +1,220 @@
+"""Deechoing: one feature on the road, not two.
+
+The rear axle meets every feature one wheelbase L after the front one, so after
+SMND every feature appears twice. In distance the echo's lag is always L,
+whatever the speed (METHOD.md). The phone sits on the body between the axles
+and sees, at low frequency, a weighted sum of both wheels' inputs,
+
+    y_m(s) = alpha y(s) + beta y(s - L),   alpha + beta = 1,
+
+so the echo kernel is ``[1/(1+r), 0 ... 0, r/(1+r)]`` with the echo ratio
+``r = beta / alpha`` (the paper's Peak2/Peak1, equation 9). It is normalised
+so that a road that rises uniformly by 5 cm gives a profile that rises by 5 cm.
+
+The lag (when the wheelbase is not known) comes from the autocorrelation of
+the neighbourhoods of the strongest features, the ratio from the median of
+Peak2/Peak1 over the features whose echo is found, and the deconvolution is a
+Wiener inverse over the whole profile: exact where the kernel's spectrum is
+far from zero, bounded where it is not (with ``r`` near 1 the kernel has zeros
+at wavelengths ``2 L / (2 m + 1)``), with no segment picked by a person.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+#: Range of wheelbases searched when none is given (m): small cars to vans.
+WHEELBASE_RANGE_M = (1.9, 4.2)
+
+
+@dataclass(frozen=True)
+class EchoEstimate:
+    """The rear axle's echo: lag (m), ratio Peak2/Peak1, and how it was found.
+
+    ``strength`` is the normalised autocorrelation at the lag (0 when the lag
+    was given); ``pairs`` the number of feature pairs behind the ratio.
+    """
+
+    lag_m: float
+    ratio: float
+    lag_from_data: bool
+    strength: float
+    pairs: int
+
+    @property
+    def front_offset_m(self) -> float:
+        """How far ahead of the phone the front axle is, by the lever rule:
+        ``beta = r / (1 + r)`` of the wheelbase."""
+        return self.lag_m * self.ratio / (1.0 + self.ratio)
+
+
+def local_residual(profile: np.ndarray, spacing_m: float, window_m: float = 8.0) -> np.ndarray:
+    """The profile minus its moving median over ``window_m`` (NaN kept as 0)."""
+    p = np.where(np.isfinite(profile), profile, np.nan)
+    filled = np.where(np.isfinite(p), p, 0.0)
+    coarse = max(1, int(round(0.25 / spacing_m)))
+    size = max(3, int(round(window_m / (spacing_m * coarse))) | 1)
+    base = ndimage.median_filter(filled[::coarse], size=size, mode="nearest")
+    base = np.interp(np.arange(p.size), np.arange(0, p.size, coarse)[: base.size], base)
+    return np.where(np.isfinite(p), p - base, 0.0)
+
+
+def _robust_sigma(x: np.ndarray) -> float:
+    x = x[x != 0.0]
+    if x.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(x - np.median(x))))
+
+
+def _strong_mask(r: np.ndarray, spacing_m: float, k: float, reach_m: float) -> np.ndarray:
+    sigma = _robust_sigma(r)
+    strong = np.abs(r) > max(k * sigma, 0.01)
+    reach = int(round(reach_m / spacing_m))
+    return ndimage.binary_dilation(strong, iterations=max(1, reach)) if strong.any() else strong
+
+
+def estimate_echo(
+    profile: np.ndarray,
+    spacing_m: float,
+    *,
+    wheelbase_m: float | None = None,
+    min_strength: float = 0.12,
+) -> EchoEstimate:
+    """Find the rear axle's echo in a profile on a uniform distance grid.
+
+    Parameters
+    ----------
+    profile : (n,) array
+        SMND profile (m); NaN in gaps.
+    spacing_m : float
+        Grid spacing.
+    wheelbase_m : float, optional
+        Known wheelbase; the lag is then not searched.
+    min_strength : float
+        Below this normalised autocorrelation the profile is taken to have no
+        echo (a quarter car, or no strong feature): ratio 0.
+
+    Examples
+    --------
+    >>> dx = 0.05
+    >>> s = np.arange(0, 400, dx)
+    >>> road = sum(0.05 * np.exp(-((s - c) / 0.3) ** 2) for c in (50, 130, 260, 330))
+    >>> lag = int(round(2.7 / dx))
+    >>> seen = (road + 0.8 * np.concatenate((np.zeros(lag), road[:-lag]))) / 1.8
+    >>> e = estimate_echo(seen, dx)
+    >>> round(e.lag_m, 1), round(e.ratio, 1)
+    (2.7, 0.8)
+    """
+    r = local_residual(profile, spacing_m)
+    lo, hi = WHEELBASE_RANGE_M
+    if wheelbase_m is not None:
+        lo = hi = wheelbase_m
+    mask = _strong_mask(r, spacing_m, 4.0, 1.0)
+    w = np.where(mask, r, 0.0)
+    if not np.any(w):
+        return EchoEstimate(wheelbase_m or float("nan"), 0.0, wheelbase_m is None, 0.0, 0)
+    n = w.size
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    spec = np.fft.rfft(w, nfft)
+    ac = np.fft.irfft(spec * np.conj(spec), nfft)[: n]
+    ac /= ac[0]
+    i_lo = max(1, int(np.floor(lo / spacing_m)) - (1 if wheelbase_m is not None else 0))
+    i_hi = min(n - 2, int(np.ceil(hi / spacing_m)) + (1 if wheelbase_m is not None else 0))
+    if i_hi <= i_lo:
+        return EchoEstimate(wheelbase_m or float("nan"), 0.0, wheelbase_m is None, 0.0, 0)
+    if wheelbase_m is None:
+        i = i_lo + int(np.argmax(ac[i_lo : i_hi + 1]))
+        # parabolic refinement of the peak
+        if 0 < i < n - 1:
+            y0, y1, y2 = ac[i - 1], ac[i], ac[i + 1]
+            den = y0 - 2 * y1 + y2
+            frac = 0.5 * (y0 - y2) / den if den < 0 else 0.0
+        else:
+            frac = 0.0
+        lag_m = (i + float(np.clip(frac, -0.5, 0.5))) * spacing_m
+        strength = float(ac[i])
+    else:
+        lag_m = wheelbase_m
+        strength = float(np.interp(wheelbase_m / spacing_m, np.arange(n), ac))
+    if strength < min_strength:
+        return EchoEstimate(lag_m, 0.0, wheelbase_m is None, strength, 0)
+    ratio, pairs = _peak_ratio(r, spacing_m, lag_m)
+    return EchoEstimate(lag_m, ratio, wheelbase_m is None, strength, pairs)
+
+
+def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, int]:
+    """Median of Peak2/Peak1 over strong features whose echo sits one lag later."""
+    sigma = _robust_sigma(r)
+    thr = max(5.0 * sigma, 0.01)
+    a = np.abs(r)
+    half = max(1, int(round(0.5 * lag_m / spacing_m)))
+    is_peak = (a == ndimage.maximum_filter(a, size=2 * half + 1)) & (a > thr)
+    peaks = np.flatnonzero(is_peak)
+    lag = lag_m / spacing_m
+    tol = max(2, int(round(0.25 / spacing_m)))
+    ratios = []
+    for p in peaks:
+        q = int(round(p + lag))
+        if q + tol >= r.size:
+            continue
+        seg = r[q - tol : q + tol + 1]
+        j = int(np.argmax(np.abs(seg)))
+        p2 = seg[j]
+        # the feature before p must not itself be p's front (p would be an echo)
+        qb = int(round(p - lag))
+        if qb - tol >= 0:
+            before = r[qb - tol : qb + tol + 1]
+            if np.max(np.abs(before)) > 0.5 * a[p] and np.sign(before[np.argmax(np.abs(before))]) == np.sign(r[p]):
+                continue
+        if np.sign(p2) == np.sign(r[p]) and abs(p2) > 0.2 * a[p]:
+            ratios.append(abs(p2) / a[p])
+    if not ratios:
+        return 0.0, 0
+    return float(np.median(ratios)), len(ratios)
+
+
+def deecho(
+    profile: np.ndarray,
+    spacing_m: float,
+    lag_m: float,
+    ratio: float,
+    *,
+    regularisation: float = 0.02,
+) -> np.ndarray:
+    """Remove the echo ``[1/(1+r), 0 ... 0, r/(1+r)]`` from a profile (Wiener inverse).
+
+    The inverse keeps the static gain: a uniform rise stays a uniform rise.
+    Each stretch between NaN gaps is deconvolved on its own.
+
+    Examples
+    --------
+    >>> dx = 0.05
+    >>> s = np.arange(0, 100, dx)
+    >>> road = 0.05 * np.exp(-((s - 40) / 0.3) ** 2) + 0.05 * (s > 70)
+    >>> lag = int(round(2.6 / dx))
+    >>> seen = (road + 0.7 * np.concatenate((np.zeros(lag), road[:-lag]))) / 1.7
+    >>> out = deecho(seen, dx, 2.6, 0.7)
+    >>> bool(np.abs(out - road)[200:-200].max() < 0.005)
+    True
+    """
+    out = np.array(profile, dtype=float)
+    if ratio <= 0 or not np.isfinite(lag_m):
+        return out
+    finite = np.isfinite(out)
+    labels, count = ndimage.label(finite)
+    for k in range(1, count + 1):
+        idx = np.flatnonzero(labels == k)
+        seg = out[idx]
+        pad = int(np.ceil(4 * lag_m / spacing_m))
+        x = np.concatenate((np.full(pad, seg[0]), seg, np.full(pad, seg[-1])))
+        nfft = 1 << int(np.ceil(np.log2(x.size + pad)))
+        base = x[0]
+        spec = np.fft.rfft(x - base, nfft)
+        freq = np.fft.rfftfreq(nfft, d=spacing_m)
+        h = (1.0 + ratio * np.exp(-2j * np.pi * freq * lag_m)) / (1.0 + ratio)
+        y = np.fft.irfft(spec * np.conj(h) / (np.abs(h) ** 2 + regularisation), nfft)
+        out[idx] = y[pad : pad + seg.size] + base
+    return out
