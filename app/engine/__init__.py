@@ -40,3 +40,7 @@ __all__ = [
     "make_recording",
     "validate",
 ]
+
+from app.engine.pipeline import EngineConfig, process_recording  # noqa: E402
+
+__all__ += ["EngineConfig", "process_recording"]

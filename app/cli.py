@@ -1,0 +1,154 @@
+"""The ``pavetrace`` command: serve, worker, migrate, process, simulate."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _process(args: argparse.Namespace) -> int:
+    from app.engine import EngineConfig, RecordingError, process_recording
+    from app.geojson import feature_collection
+    from app.importers import UploadError, load_path
+
+    try:
+        imported = load_path(args.recording)
+        config = EngineConfig(denoise=args.denoise)
+        result = process_recording(imported.recording, config)
+    except (UploadError, RecordingError, OSError) as exc:
+        print(f"pavetrace process: {args.recording}: {exc}", file=sys.stderr)
+        return 2
+    v = result.vehicle
+    source = {"recording": "identified on this recording by SSI-Cov", "prior": "the prior given",
+              "default": "a default"}[v.source]
+    print(f"recording: {imported.source}, {result.duration_s:.0f} s, {result.distance_m:.0f} m, "
+          f"{result.diagnostics.parts} part(s), {result.diagnostics.sample_rate_hz:.0f} Hz")
+    for note in imported.notes:
+        print(f"  note: {note}")
+    spread = ""
+    if v.source == "recording":
+        spread = (f" (spread {v.frequency_spread_hz:.2f} Hz, {v.damping_spread:.2f}; "
+                  f"{v.identified_seconds:.0f} s of ordinary driving)")
+    print(f"vehicle: natural frequency {v.natural_frequency_hz:.3f} Hz, damping ratio "
+          f"{v.damping_ratio:.3f}, {source}{spread}")
+    d = result.diagnostics
+    if d.echo_ratio > 0:
+        print(f"rear-axle echo: lag {d.echo_lag_m:.2f} m, ratio {d.echo_ratio:.2f}")
+    else:
+        print("rear-axle echo: none found")
+    for w in d.warnings:
+        print(f"  warning: {w}")
+    print()
+    header = f"{'type':<11}{'at (m)':>9}{'height (cm)':>13}{'length (cm)':>13}{'speed (m/s)':>13}" \
+             f"{'confidence':>12}  position"
+    print(header)
+    print("-" * len(header))
+    for a in result.anomalies:
+        print(f"{a.type:<11}{a.centre_m:>9.1f}{100 * a.height_m:>13.1f}{100 * a.length_m:>13.0f}"
+              f"{a.speed_mps:>13.1f}{a.confidence:>12.2f}  {a.lat:.6f}, {a.lon:.6f}")
+    if not result.anomalies:
+        print("(no anomaly)")
+    if result.roughness:
+        iri = [r.iri_m_per_km for r in result.roughness]
+        print(f"\nroughness: IRI {min(iri):.1f} to {max(iri):.1f} m/km over "
+              f"{len(iri)} stretches of {config.roughness_segment_m:.0f} m")
+    if args.geojson:
+        Path(args.geojson).write_text(json.dumps(feature_collection(result.anomalies), indent=1))
+        print(f"wrote {args.geojson}")
+    if args.plot:
+        from app.plotting import plot_trip
+
+        plot_trip(result, args.plot, title=f"{Path(args.recording).name}: "
+                  f"{len(result.anomalies)} anomalies over {result.distance_m:.0f} m")
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from app.importers.native import from_recording
+    from app.simulator import scenario
+
+    trip = scenario.simulated_trip(
+        seed=args.seed, road_seed=args.road_seed, length_m=args.length, road_class=args.road_class,
+        cruise_speed_mps=args.speed, noise=args.noise,
+    )
+    out = Path(args.out)
+    body = from_recording(trip.recording, client_trip_id=f"sim-{args.road_seed}-{args.seed}",
+                          vehicle_id=f"sim-car-{args.seed}")
+    out.write_text(json.dumps(body))
+    truth_path = out.with_name(out.stem + ".truth.json")
+    truth_path.write_text(json.dumps(scenario.truth_dict(trip), indent=1))
+    print(f"wrote {out} ({trip.recording.duration_s:.0f} s) and its ground truth {truth_path}")
+    return 0
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from app.core.runtime import serve
+
+    serve(host=args.host, port=args.port, workers=args.workers)
+    return 0
+
+
+def _worker(args: argparse.Namespace) -> int:
+    from app.core.runtime import run_worker
+
+    run_worker(concurrency=args.concurrency, loglevel=args.loglevel)
+    return 0
+
+
+def _migrate(args: argparse.Namespace) -> int:
+    from app.core.runtime import migrate
+
+    migrate()
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="pavetrace",
+        description="Road profiles, speed bumps and potholes from the phones of ordinary drivers.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("serve", help="run the HTTP API")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--workers", type=int, default=1, help="uvicorn worker processes")
+    p.set_defaults(func=_serve)
+
+    p = sub.add_parser("worker", help="run a Celery worker on the broker (production)")
+    p.add_argument("--concurrency", type=int, default=1)
+    p.add_argument("--loglevel", default="info")
+    p.set_defaults(func=_worker)
+
+    p = sub.add_parser("migrate", help="bring the database schema up to date")
+    p.set_defaults(func=_migrate)
+
+    p = sub.add_parser("process", help="run the engine on one recording")
+    p.add_argument("recording", help="the project's JSON, a Sensor Logger or phyphox export "
+                   "(.zip, .json or a folder)")
+    p.add_argument("--plot", metavar="PNG", help="draw the profile and the stabilization diagram")
+    p.add_argument("--geojson", metavar="FILE", help="write the anomalies as GeoJSON")
+    p.add_argument("--denoise", choices=["wavelet", "bandpass", "none"], default="wavelet")
+    p.set_defaults(func=_process)
+
+    p = sub.add_parser("simulate", help="write a simulated recording and its ground truth")
+    p.add_argument("out", help="the recording, in the project's JSON")
+    p.add_argument("--seed", type=int, default=1, help="the car, the driver and the phone")
+    p.add_argument("--road-seed", type=int, default=1, help="the road")
+    p.add_argument("--length", type=float, default=1500.0, help="road length (m)")
+    p.add_argument("--road-class", choices=list("ABCD"), default="B")
+    p.add_argument("--speed", type=float, default=6.0, help="cruise speed (m/s)")
+    p.add_argument("--noise", type=float, default=0.05, help="accelerometer noise (m/s^2)")
+    p.set_defaults(func=_simulate)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

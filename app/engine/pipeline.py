@@ -1,0 +1,345 @@
+"""One recording in, the road out: the whole engine, step by step (issue 2, steps 1 to 9).
+
+1. vertical acceleration at any orientation, per part (a pause over 0.2 s splits);
+2. wavelet denoising (or the paper's band-pass);
+3. and 5. double integration with a zero-phase drift high-pass and SMND, one filter;
+4. SSI-Cov on stretches of ordinary driving, all parts pooled;
+6. time to distance from the GPS speed, a position for every point;
+7. deechoing, lag and ratio found automatically;
+8. anomalies against the local baseline;
+9. IRI every 100 m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+
+from app.engine import ssi
+from app.engine.deecho import EchoEstimate, deecho, estimate_echo
+from app.engine.denoise import denoise, noise_sigma
+from app.engine.detect import (
+    Detection,
+    DetectionSettings,
+    baseline,
+    find_events,
+    local_sigma,
+    width_m,
+)
+from app.engine.distance import STANDING_SPEED_MPS, Odometry, distance_grid, odometry
+from app.engine.iri import iri_segments
+from app.engine.orientation import (
+    VerticalSignal,
+    nominal_rate,
+    split_parts,
+    vertical_acceleration,
+)
+from app.engine.recording import Recording, RecordingError, validate
+from app.engine.results import (
+    Anomaly,
+    Diagnostics,
+    Profile,
+    RoughnessSegment,
+    StabilizationDiagram,
+    TripResult,
+    VehicleParameters,
+)
+from app.engine.smnd import smnd
+
+#: A part of a recording shorter than this (s) is not processed.
+MIN_PART_S = 5.0
+
+
+@dataclass(frozen=True)
+class EngineConfig:
+    """Settings of the engine; the defaults need no tuning per car or trip."""
+
+    spacing_m: float = 0.05
+    denoise: str = "wavelet"
+    #: cut-off of the drift high-pass (Hz); None chooses it from the noise level
+    highpass_hz: float | None = None
+    identify: bool = True
+    deecho: bool = True
+    #: the equivalent SDOF car when neither the recording nor a prior gives one
+    default_frequency_hz: float = 1.3
+    default_damping_ratio: float = 0.3
+    #: seconds at each end of a part that the detector leaves alone
+    edge_guard_s: float = 3.0
+    roughness_segment_m: float = 100.0
+    detection: DetectionSettings = field(default_factory=DetectionSettings)
+
+
+@dataclass(frozen=True, eq=False)
+class _Part:
+    signal: VerticalSignal
+    speed: np.ndarray
+    road: np.ndarray
+    displacement: np.ndarray
+
+
+def _ordinary_driving(v: VerticalSignal, speed: np.ndarray) -> np.ndarray:
+    """Samples of ordinary driving: moving, phone still in its holder, no bump nearby."""
+    a = v.acc
+    sigma = 1.4826 * np.median(np.abs(a - np.median(a))) + 1e-9
+    jolt = np.abs(a) > 6.0 * sigma
+    guard = int(round(3.0 * v.fs))
+    if jolt.any():
+        jolt = ndimage.binary_dilation(jolt, iterations=guard)
+    return (speed > 2.0) & ~v.unreliable & ~jolt
+
+
+def _runs(mask: np.ndarray, offset: int = 0) -> list[tuple[int, int]]:
+    labels, n = ndimage.label(mask)
+    out = []
+    for sl in ndimage.find_objects(labels):
+        out.append((offset + sl[0].start, offset + sl[0].stop))
+    return out
+
+
+def _identify(parts: list[VerticalSignal], speeds: list[np.ndarray]):
+    """SSI-Cov on the ordinary driving of all parts, pooled."""
+    fs = parts[0].fs
+    segments: list[tuple[int, int]] = []
+    offset = 0
+    for v, sp in zip(parts, speeds, strict=True):
+        segments += _runs(_ordinary_driving(v, sp), offset)
+        offset += v.acc.size
+    acc = np.concatenate([v.acc for v in parts])
+    try:
+        return ssi.identify_body_mode(acc, fs, segments=segments), None
+    except ssi.IdentificationError as exc:
+        return None, exc
+
+
+def drift_cutoff_hz(acc: np.ndarray, fs: float, wander_m: float = 0.004) -> float:
+    """Cut-off of the drift high-pass chosen from the accelerometer's noise.
+
+    White noise of density ``sigma^2 / (fs / 2)`` double-integrated and
+    high-passed at ``fc`` wanders with variance about
+    ``sigma^2 / (fs / 2) / ((2 pi)^4 3 fc^3)``; the cut-off is the lowest that
+    keeps that wander under ``wander_m``, within 0.05 to 0.3 Hz (lower keeps long
+    humps whole, higher loses them; METHOD.md). For 0.05 m/s^2 at 100 Hz it is
+    about 0.08 Hz.
+    """
+    sigma = noise_sigma(acc)
+    density = sigma**2 / (fs / 2)
+    fc = (density / ((2 * np.pi) ** 4 * 3 * wander_m**2)) ** (1 / 3)
+    return float(np.clip(fc, 0.05, 0.3))
+
+
+def process_recording(recording: Recording, config: EngineConfig | None = None) -> TripResult:
+    """Road profile, anomalies and roughness from one phone recording.
+
+    Parameters
+    ----------
+    recording : Recording
+        Accelerometer (phone frame, gravity included), GPS and optional hints.
+    config : EngineConfig, optional
+
+    Returns
+    -------
+    TripResult
+
+    Raises
+    ------
+    RecordingError
+        When the recording cannot be processed (the message says why).
+    """
+    cfg = config or EngineConfig()
+    validate(recording)
+    acc, gps = recording.accelerometer, recording.gps
+    warnings: list[str] = []
+
+    # 1. vertical acceleration, part by part
+    fs = nominal_rate(acc.t)
+    signals = [
+        vertical_acceleration(
+            acc.t[i0:i1], acc.xyz[i0:i1], None if acc.gravity is None else acc.gravity[i0:i1], fs=fs
+        )
+        for i0, i1 in split_parts(acc.t)
+        if acc.t[i1 - 1] - acc.t[i0] >= MIN_PART_S
+    ]
+    if not signals:
+        raise RecordingError(
+            f"The accelerometer has no stretch of {MIN_PART_S:.0f} s without a pause over 0.2 s.",
+            "accelerometer.t",
+        )
+    t_start = signals[0].t0
+    t_end = signals[-1].t0 + (signals[-1].acc.size - 1) / fs
+    odo = odometry(gps.t, gps.lat, gps.lon, gps.speed, gps.accuracy, t_start=t_start, t_end=t_end)
+    speeds = [odo.at(s.t)["speed_mps"] for s in signals]
+    if float(odo.distance_m[-1]) < 20.0:
+        raise RecordingError(
+            f"The car moved only {odo.distance_m[-1]:.0f} m during the recording; at least 20 m are needed.",
+            "location",
+        )
+
+    # 4. the car, from its own vibration
+    vehicle, diagram = _vehicle(recording, cfg, signals, speeds, warnings)
+    fn, zeta = vehicle.natural_frequency_hz, vehicle.damping_ratio
+
+    # 2., 3. and 5. denoise, integrate, SMND
+    parts = []
+    highpass = cfg.highpass_hz or drift_cutoff_hz(np.concatenate([s.acc for s in signals]), fs)
+    for s, sp in zip(signals, speeds, strict=True):
+        clean = denoise(s.acc, fs, cfg.denoise)
+        res = smnd(clean, fs, fn, zeta, highpass_hz=highpass)
+        parts.append(_Part(s, sp, res.road, res.displacement))
+
+    # 6. to distance
+    grid = distance_grid(float(odo.distance_m[-1]), cfg.spacing_m)
+    road = np.full(grid.size, np.nan)
+    disp = np.full(grid.size, np.nan)
+    usable = np.zeros(grid.size, bool)
+    t_grid = odo.time_at_distance(grid)
+    guard = cfg.edge_guard_s
+    for p in parts:
+        t = p.signal.t
+        s = np.interp(t, odo.t, odo.distance_m)
+        covered = (grid >= s[0]) & (grid <= s[-1])
+        tg = t_grid[covered]
+        road[covered] = np.interp(tg, t, p.road)
+        disp[covered] = np.interp(tg, t, p.displacement)
+        ok = ~p.signal.unreliable & (p.speed >= STANDING_SPEED_MPS)
+        ok_g = np.interp(tg, t, ok.astype(float)) > 0.999
+        inner = (tg >= t[0] + guard) & (tg <= t[-1] - guard)
+        usable[covered] = ok_g & inner
+    speed_grid = np.interp(t_grid, odo.t, odo.speed_mps)
+
+    # 7. deecho
+    smnd_profile = road.copy()
+    echo = _echo(smnd_profile, usable, cfg, recording)
+    if cfg.deecho and echo.ratio > 0:
+        elevation = deecho(smnd_profile, cfg.spacing_m, echo.lag_m, echo.ratio)
+    else:
+        elevation = smnd_profile
+    # positions: the profile is the road under the front wheel, ahead of the phone
+    ahead = echo.front_offset_m if echo.ratio > 0 and np.isfinite(echo.lag_m) else 0.0
+    t_road = odo.time_at_distance(grid + ahead)
+    lat = np.interp(t_road, odo.t, odo.lat)
+    lon = np.interp(t_road, odo.t, odo.lon)
+    profile = Profile(
+        distance_m=grid, elevation_m=elevation, lat=lat, lon=lon, t=t_grid,
+        speed_mps=speed_grid, displacement_m=disp, smnd_m=smnd_profile,
+    )
+
+    # 8. anomalies
+    anomalies = _anomalies(profile, usable, cfg, echo, odo, t_road)
+
+    # 9. roughness
+    rough = []
+    for a, b, value in iri_segments(grid, elevation, cfg.roughness_segment_m):
+        mid = 0.5 * (a + b)
+        rough.append(RoughnessSegment(a, b, value, float(np.interp(mid, grid, lat)),
+                                      float(np.interp(mid, grid, lon))))
+
+    diagnostics = Diagnostics(
+        stabilization=diagram,
+        echo_lag_m=float(echo.lag_m),
+        echo_ratio=float(echo.ratio),
+        echo_source=("recording" if echo.lag_from_data else "prior"),
+        parts=len(signals),
+        sample_rate_hz=fs,
+        warnings=tuple(warnings),
+    )
+    return TripResult(
+        vehicle=vehicle,
+        profile=profile,
+        anomalies=tuple(anomalies),
+        roughness=tuple(rough),
+        diagnostics=diagnostics,
+        distance_m=float(grid[-1]),
+        duration_s=float(acc.t[-1] - acc.t[0]),
+    )
+
+
+def _vehicle(
+    rec: Recording, cfg: EngineConfig, signals, speeds, warnings
+) -> tuple[VehicleParameters, StabilizationDiagram | None]:
+    hints = rec.vehicle
+    wb = hints.wheelbase_m
+    est, failure = _identify(signals, speeds) if cfg.identify else (None, None)
+    diagram = failure.diagram if failure is not None else None
+    if est is not None:
+        v = VehicleParameters(
+            natural_frequency_hz=float(est.frequency_hz),
+            damping_ratio=float(est.damping_ratio),
+            source="recording",
+            wheelbase_m=wb,
+            wheelbase_source="prior" if wb is not None else None,
+            frequency_spread_hz=float(est.frequency_spread_hz),
+            damping_spread=float(est.damping_spread),
+            windows=int(est.windows),
+            identified_seconds=float(est.seconds),
+        )
+        return v, est.diagram
+    if hints.natural_frequency_hz is not None and hints.damping_ratio is not None:
+        if failure is not None:
+            warnings.append(f"{failure} The vehicle's prior was used.")
+        return VehicleParameters(hints.natural_frequency_hz, hints.damping_ratio, "prior", wb,
+                                 "prior" if wb is not None else None), diagram
+    warnings.append(
+        (f"{failure} " if failure is not None else "")
+        + "No prior was given for the vehicle: default values were used."
+    )
+    return VehicleParameters(cfg.default_frequency_hz, cfg.default_damping_ratio, "default", wb,
+                             "prior" if wb is not None else None), diagram
+
+
+def _echo(profile: np.ndarray, usable: np.ndarray, cfg: EngineConfig, rec: Recording) -> EchoEstimate:
+    masked = np.where(usable, profile, np.nan)
+    return estimate_echo(masked, cfg.spacing_m, wheelbase_m=rec.vehicle.wheelbase_m)
+
+
+def _anomalies(profile: Profile, usable: np.ndarray, cfg: EngineConfig, echo: EchoEstimate,
+               odo: Odometry, t_road: np.ndarray) -> list[Anomaly]:
+    dx = cfg.spacing_m
+    e = profile.elevation_m
+    finite = np.isfinite(e)
+    usable = usable & finite
+    if not usable.any():
+        return []
+    resid = np.where(finite, e - baseline(e, dx), 0.0)
+    sigma = local_sigma(resid, usable, dx)
+    lag = echo.lag_m if echo.ratio > 0 and np.isfinite(echo.lag_m) else None
+    events = find_events(resid, sigma, usable, dx, cfg.detection, lag_m=lag)
+    s = profile.distance_m
+    out = []
+    for d in events:
+        out.append(_anomaly(d, resid, profile, cfg, odo, t_road, s))
+    return out
+
+
+def _anomaly(d: Detection, resid, profile: Profile, cfg: EngineConfig, odo: Odometry,
+             t_road: np.ndarray, s: np.ndarray) -> Anomaly:
+    dx = cfg.spacing_m
+    length = width_m(d, dx, resid, cfg.detection.edge_fraction) * cfg.detection.length_factor
+    # centre: the middle of the segment (a flat-topped hump's peak may sit anywhere on top)
+    c = 0.5 * (d.start + d.end)
+    centre = float(np.interp(c, np.arange(s.size), s))
+    acc = odo.at(np.array([float(np.interp(c, np.arange(s.size), t_road))]))["accuracy_m"][0]
+
+    def pos(i):
+        return float(np.interp(i, np.arange(s.size), profile.lat)), float(
+            np.interp(i, np.arange(s.size), profile.lon))
+
+    lat, lon = pos(c)
+    slat, slon = pos(d.start)
+    elat, elon = pos(d.end)
+    return Anomaly(
+        type="speed_bump" if d.height_m > 0 else "pothole",
+        height_m=d.height_m,
+        length_m=float(length),
+        start_m=float(s[d.start]),
+        end_m=float(s[d.end]),
+        centre_m=centre,
+        lat=lat, lon=lon,
+        start_lat=slat, start_lon=slon,
+        end_lat=elat, end_lon=elon,
+        speed_mps=float(profile.speed_mps[d.peak]),
+        confidence=d.confidence,
+        t=float(np.interp(c, np.arange(s.size), profile.t)),
+        position_accuracy_m=float(acc),
+    )
