@@ -98,7 +98,9 @@ class NativeLocation(BaseModel):
             if values is not None:
                 for i, v in enumerate(values):
                     if v is not None and (not math.isfinite(v) or v < 0):
-                        raise ValueError(f"location.{name}[{i}] must be a finite number >= 0 or null")
+                        raise ValueError(
+                            f"location.{name}[{i}] must be a finite number >= 0 or null"
+                        )
         return self
 
 
