@@ -1,0 +1,1 @@
+"""Anomalies: every trip's detections merged into public road features, queried by bounding box."""

@@ -1,0 +1,50 @@
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Query, Request
+from fastapi.responses import JSONResponse
+
+from app.anomalies import service
+from app.anomalies.schemas import AnomalyCollection, AnomalyFeature, AnomalyType, feature
+from app.core.deps import SessionDep, SettingsDep
+
+router = APIRouter(prefix="/v1/anomalies", tags=["anomalies"])
+GEOJSON = "application/geo+json"
+
+
+@router.get("", response_model=AnomalyCollection, response_class=JSONResponse,
+            responses={200: {"content": {GEOJSON: {}}}})
+def list_anomalies(
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    bbox: Annotated[str, Query(description="minLon,minLat,maxLon,maxLat (WGS 84)",
+                               max_length=200)],
+    type: Annotated[AnomalyType | None, Query()] = None,  # noqa: A002
+    min_observations: Annotated[int | None, Query(ge=1, le=1_000_000)] = None,
+    limit: Annotated[int, Query(ge=1, le=10_000)] = 100,
+    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+) -> JSONResponse:
+    """The public road anomalies in a bounding box, as a GeoJSON FeatureCollection."""
+    box = service.parse_bbox(bbox, settings)
+    rows, matched = service.query_anomalies(session=session, bbox=box, type_=type,
+                                            min_observations=min_observations,
+                                            limit=limit, offset=offset)
+    links = [{"href": str(request.url), "rel": "self", "type": GEOJSON}]
+    if offset + len(rows) < matched:
+        nxt = request.url.include_query_params(offset=offset + len(rows), limit=limit)
+        links.append({"href": str(nxt), "rel": "next", "type": GEOJSON})
+    body = {"type": "FeatureCollection", "features": [feature(a) for a in rows],
+            "numberMatched": matched, "numberReturned": len(rows), "links": links}
+    return JSONResponse(body, media_type=GEOJSON)
+
+
+@router.get("/{anomaly_id}", response_model=AnomalyFeature, response_class=JSONResponse,
+            responses={200: {"content": {GEOJSON: {}}}})
+def read_anomaly(
+    session: SessionDep, anomaly_id: Annotated[int, Path(ge=1, le=2**62)]
+) -> JSONResponse:
+    """One anomaly as a GeoJSON Feature."""
+    return JSONResponse(feature(service.get_anomaly(session=session, anomaly_id=anomaly_id)),
+                        media_type=GEOJSON)

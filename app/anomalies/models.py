@@ -1,0 +1,59 @@
+from __future__ import annotations
+
+from datetime import datetime
+
+from sqlalchemy import DateTime, Float, ForeignKey, Index, Integer, String, UniqueConstraint
+from sqlalchemy.orm import Mapped, mapped_column
+
+from app.core.db import Base, utcnow
+
+
+class Anomaly(Base):
+    """A public road feature: the merge of detections from many trips.
+
+    On PostgreSQL the migration adds ``geom``, a PostGIS point generated from
+    ``lon``/``lat`` with a GiST index; on SQLite an R*Tree table ``anomalies_rtree``
+    kept by triggers. Neither is mapped here: the repository queries them.
+    """
+
+    __tablename__ = "anomalies"
+    __table_args__ = (Index("ix_anomalies_type", "type"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    type: Mapped[str] = mapped_column(String(16))
+    lat: Mapped[float] = mapped_column(Float)
+    lon: Mapped[float] = mapped_column(Float)
+    #: One-sigma uncertainty of the weighted mean position (m).
+    accuracy_m: Mapped[float] = mapped_column(Float)
+    height_m: Mapped[float] = mapped_column(Float)
+    length_m: Mapped[float] = mapped_column(Float)
+    confidence: Mapped[float] = mapped_column(Float)
+    observations: Mapped[int] = mapped_column(Integer, default=1)
+    devices: Mapped[int] = mapped_column(Integer, default=1)
+    first_seen: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    last_seen: Mapped[datetime] = mapped_column(DateTime(timezone=True))
+    updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class Detection(Base):
+    """One trip's sighting of an anomaly (unique per trip and position in its result)."""
+
+    __tablename__ = "detections"
+    __table_args__ = (UniqueConstraint("trip_id", "seq"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    trip_id: Mapped[str] = mapped_column(String(36), ForeignKey("trips.id", ondelete="CASCADE"))
+    seq: Mapped[int] = mapped_column(Integer)
+    anomaly_id: Mapped[int] = mapped_column(
+        Integer, ForeignKey("anomalies.id", ondelete="CASCADE"), index=True
+    )
+    device_id: Mapped[str] = mapped_column(String(36), index=True)
+    type: Mapped[str] = mapped_column(String(16))
+    lat: Mapped[float] = mapped_column(Float)
+    lon: Mapped[float] = mapped_column(Float)
+    accuracy_m: Mapped[float] = mapped_column(Float)
+    height_m: Mapped[float] = mapped_column(Float)
+    length_m: Mapped[float] = mapped_column(Float)
+    confidence: Mapped[float] = mapped_column(Float)
+    speed_mps: Mapped[float | None] = mapped_column(Float)
+    seen_at: Mapped[datetime] = mapped_column(DateTime(timezone=True))

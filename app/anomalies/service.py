@@ -1,0 +1,222 @@
+"""Crowdsourcing: every trip's detections merged into public road anomalies.
+
+A detection joins the nearest anomaly of the same type within the merge radius
+``clip(2 sqrt(acc_d^2 + acc_a^2), min, max)`` (twice the combined one-sigma GPS
+error of the detection and of the anomaly's mean position), else it starts a
+new anomaly. An anomaly's position is the mean of its detections weighted by
+1/accuracy^2, its height and length the medians, its observations the distinct
+trips and its devices the distinct devices. A trip's detections are replaced as
+a whole in one transaction, so processing a trip twice never counts it twice.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+
+import numpy as np
+from sqlalchemy import delete, text
+from sqlalchemy.orm import Session
+
+from app.anomalies import geo, repository
+from app.anomalies.models import Anomaly, Detection
+from app.core.config import Settings
+from app.core.db import utcnow
+from app.core.errors import InvalidInput, NotFound
+from app.engine.results import TripResult
+
+#: Cell size of the advisory locks that keep concurrent merges apart (degrees).
+LOCK_CELL_DEG = 0.01
+_LOCK_NAMESPACE = 7401
+
+
+@dataclass(frozen=True)
+class Sighting:
+    """One detection of one trip, ready to merge."""
+
+    seq: int
+    type: str
+    lat: float
+    lon: float
+    accuracy_m: float
+    height_m: float
+    length_m: float
+    confidence: float
+    speed_mps: float | None
+    seen_at: datetime
+
+
+def _finite(x: float | None, default: float) -> float:
+    return float(x) if x is not None and math.isfinite(x) else default
+
+
+def sightings_from_result(
+    result: TripResult, *, settings: Settings, start_time: datetime, t0: float
+) -> list[Sighting]:
+    """The trip's detections that may be published: not within ``privacy_margin_m`` of the
+    trip's start or end, along the road or in a straight line from its first or last fix."""
+    margin = settings.privacy_margin_m
+    lat, lon = result.profile.lat, result.profile.lon
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    ends = [(float(lat[ok][0]), float(lon[ok][0])), (float(lat[ok][-1]), float(lon[ok][-1]))] \
+        if ok.any() else []
+    d = result.profile.distance_m
+    d_start = float(d[0]) if d.size else 0.0
+    d_end = float(d[-1]) if d.size else result.distance_m
+    out = []
+    for seq, a in enumerate(result.anomalies):
+        if not (math.isfinite(a.lat) and math.isfinite(a.lon)):
+            continue
+        if a.start_m - d_start < margin or d_end - a.end_m < margin:
+            continue
+        if any(geo.distance_m(a.lat, a.lon, la, lo) < margin for la, lo in ends):
+            continue
+        out.append(Sighting(
+            seq=seq, type=a.type, lat=float(a.lat), lon=float(a.lon),
+            accuracy_m=max(1.0, _finite(a.position_accuracy_m, settings.default_accuracy_m)),
+            height_m=float(a.height_m), length_m=float(a.length_m),
+            confidence=min(1.0, max(0.0, _finite(a.confidence, 0.5))),
+            speed_mps=a.speed_mps if math.isfinite(a.speed_mps) else None,
+            seen_at=start_time + timedelta(seconds=max(0.0, float(a.t) - t0)),
+        ))
+    return out
+
+
+def merge_radius_m(accuracy_a: float, accuracy_b: float, settings: Settings) -> float:
+    """How far apart two sightings of one feature may be: 2 sqrt(a^2 + b^2), clipped."""
+    r = 2.0 * math.hypot(accuracy_a, accuracy_b)
+    return min(settings.merge_radius_max_m, max(settings.merge_radius_min_m, r))
+
+
+def _lock_cells(session: Session, sightings: list[Sighting], settings: Settings) -> None:
+    """On PostgreSQL, take transaction advisory locks on the grid cells the merge may touch,
+    in one sorted order (no deadlock), so that two workers never merge at one place at once."""
+    if session.get_bind().dialect.name != "postgresql" or not sightings:
+        return
+    cells = set()
+    for s in sightings:
+        lo0, la0, lo1, la1 = geo.box_around(s.lat, s.lon, settings.merge_radius_max_m)
+        for i in range(math.floor(la0 / LOCK_CELL_DEG), math.floor(la1 / LOCK_CELL_DEG) + 1):
+            for j in range(math.floor(lo0 / LOCK_CELL_DEG), math.floor(lo1 / LOCK_CELL_DEG) + 1):
+                cells.add((i + 9000) * 36001 + (j + 18000))
+    for key in sorted(cells):
+        session.execute(text("SELECT pg_advisory_xact_lock(:ns, :key)"),
+                        {"ns": _LOCK_NAMESPACE, "key": key})
+
+
+def refresh_anomaly(session: Session, anomaly: Anomaly) -> bool:
+    """Recompute an anomaly from its detections; delete it when none is left (returns False)."""
+    rows = repository.detections_of(session, anomaly.id)
+    if not rows:
+        session.delete(anomaly)
+        return False
+    w = np.array([1.0 / r.accuracy_m ** 2 for r in rows])
+    anomaly.lat = float(np.sum(w * [r.lat for r in rows]) / w.sum())
+    anomaly.lon = float(np.sum(w * [r.lon for r in rows]) / w.sum())
+    anomaly.accuracy_m = float(1.0 / math.sqrt(w.sum()))
+    anomaly.height_m = float(np.median([r.height_m for r in rows]))
+    anomaly.length_m = float(np.median([r.length_m for r in rows]))
+    by_trip: dict[str, float] = {}
+    for r in rows:
+        by_trip[r.trip_id] = max(by_trip.get(r.trip_id, 0.0), r.confidence)
+    anomaly.confidence = float(1.0 - np.prod([1.0 - c for c in by_trip.values()]))
+    anomaly.observations = len(by_trip)
+    anomaly.devices = len({r.device_id for r in rows})
+    anomaly.first_seen = min(r.seen_at for r in rows)
+    anomaly.last_seen = max(r.seen_at for r in rows)
+    anomaly.updated_at = utcnow()
+    return True
+
+
+def remove_trip_detections(*, session: Session, trip_id: str) -> None:
+    """Take a trip's detections out of the anomalies (before it is merged again)."""
+    old = repository.detections_of_trip(session, trip_id)
+    if not old:
+        return
+    touched = {d.anomaly_id for d in old}
+    session.execute(delete(Detection).where(Detection.trip_id == trip_id))
+    session.flush()
+    for anomaly_id in sorted(touched):
+        anomaly = session.get(Anomaly, anomaly_id)
+        if anomaly is not None:
+            refresh_anomaly(session, anomaly)
+    session.flush()
+
+
+def merge_trip_detections(
+    *, session: Session, trip_id: str, device_id: str, sightings: list[Sighting], settings: Settings
+) -> list[int]:
+    """Replace the trip's detections and merge them into anomalies; returns their anomaly ids."""
+    _lock_cells(session, sightings, settings)
+    remove_trip_detections(session=session, trip_id=trip_id)
+    ids = []
+    for s in sightings:
+        box = geo.box_around(s.lat, s.lon, settings.merge_radius_max_m)
+        best, best_d = None, math.inf
+        for a in repository.candidates(session, box, s.type):
+            d = geo.distance_m(s.lat, s.lon, a.lat, a.lon)
+            if d <= merge_radius_m(s.accuracy_m, a.accuracy_m, settings) and d < best_d:
+                best, best_d = a, d
+        if best is None:
+            best = Anomaly(type=s.type, lat=s.lat, lon=s.lon, accuracy_m=s.accuracy_m,
+                           height_m=s.height_m, length_m=s.length_m, confidence=s.confidence,
+                           observations=1, devices=1, first_seen=s.seen_at, last_seen=s.seen_at)
+            session.add(best)
+            session.flush()
+        session.add(Detection(
+            trip_id=trip_id, seq=s.seq, anomaly_id=best.id, device_id=device_id, type=s.type,
+            lat=s.lat, lon=s.lon, accuracy_m=s.accuracy_m, height_m=s.height_m,
+            length_m=s.length_m, confidence=s.confidence, speed_mps=s.speed_mps, seen_at=s.seen_at,
+        ))
+        session.flush()
+        refresh_anomaly(session, best)
+        session.flush()
+        ids.append(best.id)
+    return ids
+
+
+# -- the public query --------------------------------------------------------------------
+
+def parse_bbox(text_: str, settings: Settings) -> repository.BBox:
+    """``minLon,minLat,maxLon,maxLat`` checked: numbers, in range, not inverted, not too large."""
+    parts = text_.split(",")
+    if len(parts) != 4:
+        raise InvalidInput("bbox must be four numbers: minLon,minLat,maxLon,maxLat.", field="bbox")
+    try:
+        min_lon, min_lat, max_lon, max_lat = (float(p) for p in parts)
+    except ValueError:
+        raise InvalidInput("bbox must be four numbers: minLon,minLat,maxLon,maxLat.",
+                           field="bbox") from None
+    if not all(math.isfinite(v) for v in (min_lon, min_lat, max_lon, max_lat)):
+        raise InvalidInput("bbox holds a value that is not a finite number.", field="bbox")
+    if not (-180 <= min_lon <= 180 and -180 <= max_lon <= 180):
+        raise InvalidInput("bbox longitudes must lie within -180..180.", field="bbox")
+    if not (-90 <= min_lat <= 90 and -90 <= max_lat <= 90):
+        raise InvalidInput("bbox latitudes must lie within -90..90.", field="bbox")
+    if min_lon >= max_lon or min_lat >= max_lat:
+        raise InvalidInput(
+            "bbox is inverted or empty: minLon must be below maxLon and minLat below maxLat "
+            "(boxes across the antimeridian are not supported).", field="bbox")
+    area = geo.bbox_area_km2(min_lon, min_lat, max_lon, max_lat)
+    if area > settings.max_bbox_area_km2:
+        raise InvalidInput(
+            f"bbox covers {area:.0f} km^2, more than the limit of "
+            f"{settings.max_bbox_area_km2:.0f} km^2; ask for a smaller box.", field="bbox")
+    return min_lon, min_lat, max_lon, max_lat
+
+
+def query_anomalies(
+    *, session: Session, bbox: repository.BBox, type_: str | None, min_observations: int | None,
+    limit: int, offset: int,
+) -> tuple[list[Anomaly], int]:
+    """The anomalies in the box (ordered by id) and how many match."""
+    return repository.find_in_bbox(session, bbox, type_=type_, min_observations=min_observations,
+                                   limit=limit, offset=offset)
+
+
+def get_anomaly(*, session: Session, anomaly_id: int) -> Anomaly:
+    anomaly = session.get(Anomaly, anomaly_id)
+    if anomaly is None:
+        raise NotFound(f"There is no anomaly {anomaly_id}.", field="anomaly_id")
+    return anomaly

@@ -1,0 +1,1 @@
+"""What the web service's domains share: settings, database, dependencies, errors, runtime."""

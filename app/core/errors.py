@@ -1,0 +1,116 @@
+"""Errors of the service and the handlers that turn every error into ``{"detail": ...}`` JSON."""
+
+from __future__ import annotations
+
+import logging
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import ValidationError
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+log = logging.getLogger(__name__)
+
+
+class ServiceError(Exception):
+    """An error meant for the client: HTTP status, one sentence and the field at fault."""
+
+    status_code = 400
+
+    def __init__(self, detail: str, *, field: str | None = None, status_code: int | None = None,
+                 headers: dict[str, str] | None = None) -> None:
+        super().__init__(detail)
+        self.detail = detail
+        self.field = field
+        self.headers = headers
+        if status_code is not None:
+            self.status_code = status_code
+
+
+class NotFound(ServiceError):
+    status_code = 404
+
+
+class Unauthorized(ServiceError):
+    status_code = 401
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(detail, headers={"WWW-Authenticate": "Bearer"})
+
+
+class InvalidInput(ServiceError):
+    status_code = 422
+
+
+class PayloadTooLarge(ServiceError):
+    status_code = 413
+
+
+class UnsupportedMediaType(ServiceError):
+    status_code = 415
+
+
+def _loc(loc: tuple) -> str:
+    parts = [str(p) for p in loc if p not in ("body", "query", "path", "header")]
+    text = ""
+    for p in parts:
+        text += f"[{p}]" if p.isdigit() else (f".{p}" if text else p)
+    return text
+
+
+def describe_validation_errors(errors: list[dict]) -> tuple[str, str | None, list[dict]]:
+    """One sentence naming the first field at fault, plus the list of all errors."""
+    items = []
+    for e in errors:
+        msg = str(e.get("msg", "is not valid"))
+        for prefix in ("Value error, ", "Assertion failed, "):
+            if msg.startswith(prefix):
+                msg = msg[len(prefix):]
+        items.append({"field": _loc(tuple(e.get("loc", ()))) or None, "message": msg})
+    if not items:
+        return "The request is not valid.", None, []
+    first = items[0]
+    sentence = first["message"]
+    if first["field"] and first["field"] not in sentence:
+        sentence = f"{first['field']}: {sentence}"
+    if not sentence.endswith("."):
+        sentence += "."
+    return sentence, first["field"], items
+
+
+def _body(detail: str, field: str | None, errors: list[dict] | None = None) -> dict:
+    body: dict = {"detail": detail}
+    if field:
+        body["field"] = field
+    if errors and len(errors) > 1:
+        body["errors"] = errors
+    return body
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    """Every error becomes JSON ``{"detail": sentence, "field": ...}``; bugs are logged and 500."""
+
+    @app.exception_handler(ServiceError)
+    async def _service_error(_request: Request, exc: ServiceError) -> JSONResponse:
+        return JSONResponse(_body(exc.detail, exc.field), exc.status_code, headers=exc.headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def _request_validation(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        detail, field, items = describe_validation_errors(list(exc.errors()))
+        return JSONResponse(_body(detail, field, items), 422)
+
+    @app.exception_handler(ValidationError)
+    async def _validation(_request: Request, exc: ValidationError) -> JSONResponse:
+        detail, field, items = describe_validation_errors(list(exc.errors()))
+        return JSONResponse(_body(detail, field, items), 422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        return JSONResponse({"detail": detail}, exc.status_code, headers=exc.headers)
+
+    @app.exception_handler(Exception)
+    async def _bug(request: Request, exc: Exception) -> JSONResponse:
+        log.exception("unhandled error on %s %s", request.method, request.url.path)
+        return JSONResponse({"detail": "Internal error; it has been logged."}, 500)

@@ -1,0 +1,183 @@
+"""How the service runs: the runtime of one process, migrations, the API server, the workers.
+
+The lead's ``pavetrace`` console script calls :func:`serve`, :func:`run_worker`
+and :func:`migrate`.
+
+Two ways to run, one HTTP contract:
+
+- embedded default (no broker): SQLite, migrated on start, and an
+  :class:`EmbeddedWorker` thread in the API process that takes the trips the
+  API enqueues (after the commit) and sweeps the database for stuck ones;
+- production (``PAVETRACE_BROKER_URL``): jobs go to Celery on Redis, and
+  ``pavetrace worker`` processes run them; each worker also runs the sweep
+  (one of them per interval, elected by a Redis lock).
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sqlalchemy import Engine
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.core.config import Settings, get_settings
+from app.core.db import make_engine, make_session_factory
+from app.core.jobs import PROCESS_TRIP, CeleryDispatcher, Dispatcher, Job
+
+log = logging.getLogger(__name__)
+
+MIGRATIONS = Path(__file__).resolve().parents[2] / "migrations"
+
+
+def alembic_config(url: str):
+    """The Alembic configuration of ``migrations/`` for the database at ``url``."""
+    from alembic.config import Config
+
+    config = Config(str(MIGRATIONS / "alembic.ini"))
+    config.set_main_option("script_location", str(MIGRATIONS))
+    config.set_main_option("sqlalchemy.url", url.replace("%", "%%"))
+    return config
+
+
+def migrate(*, url: str | None = None) -> None:
+    """Upgrade the configured database (or ``url``) to the newest schema (alembic upgrade head)."""
+    from alembic import command
+
+    command.upgrade(alembic_config(url or get_settings().database_url), "head")
+
+
+@dataclass
+class Runtime:
+    """Everything one process of the service holds: settings, engine, sessions, job dispatcher."""
+
+    settings: Settings
+    engine: Engine
+    session_factory: sessionmaker[Session]
+    dispatcher: Dispatcher | None = None
+    embedded: EmbeddedWorker | None = field(default=None, repr=False)
+
+    @classmethod
+    def create(cls, settings: Settings) -> Runtime:
+        engine = make_engine(settings.database_url)
+        factory = make_session_factory(engine)
+        rt = cls(settings=settings, engine=engine, session_factory=factory)
+        if settings.broker_url:
+            rt.dispatcher = CeleryDispatcher(settings.broker_url)
+        else:
+            rt.embedded = EmbeddedWorker(settings=settings, session_factory=factory)
+            rt.dispatcher = rt.embedded
+        return rt
+
+    def start(self) -> None:
+        if self.embedded is not None:
+            self.embedded.start()
+
+    def stop(self) -> None:
+        if self.embedded is not None:
+            self.embedded.stop()
+        self.engine.dispose()
+
+
+class EmbeddedWorker:
+    """Threads in the API process that process queued trips, as a Celery worker would.
+
+    It is also a :class:`~app.core.jobs.Dispatcher`: the API hands it the jobs
+    after each commit. On start, and every ``sweep_interval_s``, it sweeps the
+    database for trips left queued or processing (for example by a restart).
+    """
+
+    def __init__(self, *, settings: Settings, session_factory: sessionmaker[Session]) -> None:
+        self.settings = settings
+        self.session_factory = session_factory
+        self.queue: queue.Queue[str | None] = queue.Queue()
+        self._threads: list[threading.Thread] = []
+        self._stop = threading.Event()
+
+    def dispatch(self, job: Job) -> None:
+        if job.name != PROCESS_TRIP:
+            raise ValueError(f"the embedded worker has no task {job.name!r}")
+        self.queue.put(str(job.args[0]))
+
+    def start(self) -> None:
+        if self._threads:
+            return
+        self._stop.clear()
+        for i in range(self.settings.embedded_workers):
+            t = threading.Thread(target=self._work, name=f"pavetrace-worker-{i}", daemon=True)
+            t.start()
+            self._threads.append(t)
+        sweeper = threading.Thread(target=self._sweep_loop, name="pavetrace-sweep", daemon=True)
+        sweeper.start()
+        self._threads.append(sweeper)
+
+    def stop(self, timeout: float = 30.0) -> None:
+        self._stop.set()
+        for _ in self._threads:
+            self.queue.put(None)
+        for t in self._threads:
+            t.join(timeout)
+        self._threads.clear()
+
+    def _work(self) -> None:
+        from app.trips.service import run_trip_job
+
+        while not self._stop.is_set():
+            trip_id = self.queue.get()
+            if trip_id is None:
+                return
+            try:
+                run_trip_job(session_factory=self.session_factory, settings=self.settings,
+                             trip_id=trip_id)
+            except Exception:
+                log.exception("trip %s: processing failed; the sweep will retry it", trip_id)
+
+    def _sweep_loop(self) -> None:
+        from app.trips.service import sweep_stuck_trips
+
+        first = True
+        while not self._stop.is_set():
+            try:
+                with self.session_factory() as session:
+                    ids = sweep_stuck_trips(session=session, settings=self.settings,
+                                            include_fresh=first)
+                    session.commit()
+                for trip_id in ids:
+                    self.queue.put(trip_id)
+                first = False
+            except Exception:
+                log.exception("the sweep for stuck trips failed")
+            self._stop.wait(self.settings.sweep_interval_s)
+
+
+def serve(*, host: str = "127.0.0.1", port: int = 8000, workers: int = 1) -> None:
+    """Run the API with uvicorn (the embedded worker too, when no broker is configured)."""
+    import uvicorn
+
+    settings = get_settings()
+    if settings.should_migrate_on_start:
+        migrate()
+    if workers > 1 and not settings.broker_url:
+        log.warning("several API processes without a broker: each runs its own embedded worker")
+    uvicorn.run("app.main:create_app", factory=True, host=host, port=port, workers=workers,
+                log_level="info")
+
+
+def run_worker(*, concurrency: int = 1, loglevel: str = "info") -> None:
+    """Run a Celery worker on the configured broker, with the periodic sweep for stuck trips."""
+    settings = get_settings()
+    if not settings.broker_url:
+        raise SystemExit(
+            "pavetrace worker needs PAVETRACE_BROKER_URL (for example redis://localhost:6379/0); "
+            "without it, pavetrace serve processes trips itself."
+        )
+    import workers.tasks  # noqa: F401  (registers the tasks and the sweep)
+    from workers.celery_app import celery_app
+
+    celery_app.worker_main(
+        ["worker", f"--concurrency={concurrency}", f"--loglevel={loglevel}", "--pool=prefork",
+         "--without-gossip", "--without-mingle"]
+    )

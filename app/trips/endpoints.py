@@ -1,0 +1,77 @@
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+
+from app.core.deps import CurrentDevice, SessionDep, SettingsDep
+from app.importers.native import NativeTrip
+from app.trips import service
+from app.trips.schemas import ProfileOut, TripAccepted, TripOut
+
+router = APIRouter(prefix="/v1/trips", tags=["trips"])
+
+TripId = Annotated[str, Path(min_length=1, max_length=64)]
+
+_UPLOAD_BODY = {
+    "requestBody": {
+        "required": True,
+        "description": "The project's JSON (below); or, when app.importers is installed, a "
+        "Sensor Logger JSON array or a Sensor Logger / phyphox zip. Content-Encoding: gzip "
+        "is accepted.",
+        "content": {
+            "application/json": {"schema": {"$ref": "#/components/schemas/NativeTrip"}},
+            "application/zip": {"schema": {"type": "string", "format": "binary"}},
+        },
+    }
+}
+
+
+@router.post(
+    "", status_code=202, response_model=TripAccepted, openapi_extra=_UPLOAD_BODY,
+    responses={200: {"model": TripAccepted, "description": "This client_trip_id was stored before"},
+               401: {}, 413: {}, 415: {}, 422: {}},
+)
+async def upload_trip(
+    request: Request,
+    session: SessionDep,
+    device: CurrentDevice,
+    settings: SettingsDep,
+    vehicle_id: Annotated[str | None, Query(min_length=1, max_length=100)] = None,
+    wheelbase_m: Annotated[float | None, Query(ge=1.0, le=8.0)] = None,
+    client_trip_id: Annotated[str | None, Query(min_length=1, max_length=200)] = None,
+    filename: Annotated[str | None, Query(min_length=1, max_length=255)] = None,
+) -> JSONResponse:
+    """Upload a trip: stored raw before the 202, processed in the background."""
+    body = await request.body()
+    data = service.decode_transfer(body, request.headers.get("content-encoding"), settings)
+    upload = await run_in_threadpool(
+        service.read_upload, data, content_type=request.headers.get("content-type"),
+        filename=filename, client_trip_id=client_trip_id, vehicle_id=vehicle_id,
+        wheelbase_m=wheelbase_m,
+    )
+    trip, created = await run_in_threadpool(
+        service.create_trip, session=session, device=device, upload=upload)
+    return JSONResponse(
+        {"trip_id": trip.id, "status": trip.status},
+        status_code=202 if created else 200,
+        headers={"Location": f"/v1/trips/{trip.id}"},
+    )
+
+
+@router.get("/{trip_id}", response_model=TripOut)
+def read_trip(session: SessionDep, device: CurrentDevice, trip_id: TripId) -> TripOut:
+    """The trip's status and, once done, its vehicle, anomalies and roughness."""
+    return service.read_trip(session=session, device=device, trip_id=trip_id)
+
+
+@router.get("/{trip_id}/profile", response_model=ProfileOut)
+def read_profile(session: SessionDep, device: CurrentDevice, trip_id: TripId) -> ProfileOut:
+    """The trip's estimated road profile on its distance grid."""
+    return service.read_profile(session=session, device=device, trip_id=trip_id)
+
+
+# The upload body is read by hand (to dispatch on Content-Type); publish its schema anyway.
+NATIVE_TRIP_SCHEMA = NativeTrip

@@ -1,0 +1,464 @@
+"""Trips: reading an upload, storing it raw before the 202, processing it, serving the result."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import logging
+import math
+import zlib
+from dataclasses import dataclass, replace
+from datetime import UTC, datetime, timedelta
+
+from pydantic import ValidationError
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.anomalies import service as anomalies_service
+from app.core.config import Settings
+from app.core.db import as_utc, utcnow
+from app.core.errors import (
+    InvalidInput,
+    NotFound,
+    PayloadTooLarge,
+    ServiceError,
+    UnsupportedMediaType,
+)
+from app.core.jobs import PROCESS_TRIP, enqueue
+from app.devices.models import Device
+from app.engine.recording import Recording, RecordingError
+from app.engine.results import TripResult
+from app.importers.native import NativeTrip, to_recording
+from app.trips import repository
+from app.trips.models import Trip, TripProfile, TripStatus, TripUpload
+from app.trips.schemas import ProfileOut, TripOut
+from app.vehicles import service as vehicles_service
+from app.vehicles.models import Vehicle
+
+log = logging.getLogger(__name__)
+
+JSON_TYPES = {"application/json", "text/json"}
+ZIP_TYPES = {"application/zip", "application/x-zip-compressed", "application/x-zip"}
+SOURCE_NAMES = {"recording": "trip", "prior": "vehicle", "default": "default"}
+#: Unix times before this are read as times from the start of the recording.
+_UNIX_EPOCH_FLOOR = 1e8
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """An upload turned into the engine's Recording, with what the file said about itself."""
+
+    recording: Recording
+    source: str
+    notes: tuple[str, ...]
+    start_time_known: bool
+    client_trip_id: str | None
+    vehicle_id: str | None
+    wheelbase_m: float | None
+
+
+@dataclass(frozen=True)
+class Upload:
+    """A checked upload, ready to store."""
+
+    data: bytes
+    content_type: str
+    filename: str | None
+    client_trip_id: str
+    vehicle_id: str | None
+    wheelbase_m: float | None
+    decoded: Decoded
+
+
+def media_type(header: str | None) -> str:
+    return (header or "").split(";", 1)[0].strip().lower()
+
+
+def decode_transfer(body: bytes, content_encoding: str | None, settings: Settings) -> bytes:
+    """Undo ``Content-Encoding: gzip`` with the size limit applied to the decompressed body."""
+    enc = (content_encoding or "identity").strip().lower()
+    if enc in ("", "identity"):
+        return body
+    if enc not in ("gzip", "x-gzip"):
+        raise UnsupportedMediaType(
+            f"Content-Encoding {enc!r} is not accepted; send gzip or nothing.",
+            field="Content-Encoding")
+    d = zlib.decompressobj(16 + zlib.MAX_WBITS)
+    try:
+        out = d.decompress(body, settings.max_body_bytes + 1)
+    except zlib.error:
+        raise InvalidInput("The body is not valid gzip.", field="Content-Encoding") from None
+    if len(out) > settings.max_body_bytes or d.unconsumed_tail:
+        raise PayloadTooLarge(
+            f"The decompressed body is larger than the limit of {settings.max_body_bytes} bytes.")
+    if not d.eof:
+        raise InvalidInput("The gzip body is truncated.", field="Content-Encoding")
+    return out
+
+
+def _first_byte(data: bytes) -> bytes:
+    stripped = data.lstrip(b" \t\r\n\xef\xbb\xbf")
+    return stripped[:1]
+
+
+def decode_upload(data: bytes, *, content_type: str, filename: str | None = None) -> Decoded:
+    """The Recording in an upload: the project's JSON, or (via ``app.importers``) a phone
+    app's export. Raises ServiceError (415 or 422) naming what is wrong."""
+    kind = media_type(content_type)
+    if kind in JSON_TYPES and _first_byte(data) == b"{":
+        try:
+            native = NativeTrip.model_validate_json(data)
+        except ValidationError as exc:
+            raise _validation_error(exc) from None
+        try:
+            rec = to_recording(native)
+        except RecordingError as exc:
+            raise InvalidInput(str(exc), field=exc.field) from None
+        v = native.vehicle
+        return Decoded(recording=rec, source="native", notes=(),
+                       start_time_known=float(rec.accelerometer.t[0]) > _UNIX_EPOCH_FLOOR,
+                       client_trip_id=native.client_trip_id,
+                       vehicle_id=v.id if v else None, wheelbase_m=v.wheelbase_m if v else None)
+    if kind in JSON_TYPES and not data.strip():
+        raise InvalidInput("The body is empty; a JSON trip was expected.", field="body")
+    if kind in JSON_TYPES and _first_byte(data) != b"[":
+        raise InvalidInput(
+            "The body is not a JSON object (the project's trip) or array (a Sensor Logger export).",
+            field="body")
+    loader = _importer()
+    if loader is None or kind not in (JSON_TYPES | ZIP_TYPES | {"application/octet-stream"}):
+        accepted = "application/json or application/zip" if loader else "application/json"
+        raise UnsupportedMediaType(
+            f"Content-Type {kind or '(none)'!r} is not accepted; send {accepted}.",
+            field="Content-Type")
+    try:
+        imported = loader(data, content_type=kind, filename=filename)
+    except RecordingError as exc:
+        raise InvalidInput(str(exc), field=exc.field) from None
+    except Exception as exc:
+        status = getattr(exc, "status_code", None) or getattr(exc, "status", None)
+        if isinstance(status, int) and 400 <= status < 500:
+            raise ServiceError(str(exc), status_code=status,
+                               field=getattr(exc, "field", None)) from None
+        raise
+    return Decoded(recording=imported.recording, source=str(imported.source),
+                   notes=tuple(imported.notes), start_time_known=bool(imported.start_time_known),
+                   client_trip_id=None, vehicle_id=None, wheelbase_m=None)
+
+
+def _importer():
+    try:
+        module = importlib.import_module("app.importers")
+    except ImportError:
+        return None
+    return getattr(module, "load_upload", None)
+
+
+def _validation_error(exc: ValidationError) -> InvalidInput:
+    from app.core.errors import describe_validation_errors
+
+    errors = exc.errors()
+    if errors and errors[0].get("type") == "json_invalid":
+        ctx = errors[0].get("ctx") or {}
+        return InvalidInput(f"The body is not valid JSON: {ctx.get('error', errors[0]['msg'])}.",
+                            field="body")
+    detail, field, _ = describe_validation_errors(list(errors))
+    return InvalidInput(detail, field=field)
+
+
+def read_upload(
+    data: bytes, *, content_type: str | None, filename: str | None, client_trip_id: str | None,
+    vehicle_id: str | None, wheelbase_m: float | None,
+) -> Upload:
+    """Check an upload completely (nothing half-valid is ever stored)."""
+    if not data:
+        raise InvalidInput("The body is empty; a trip was expected.", field="body")
+    kind = media_type(content_type)
+    decoded = decode_upload(data, content_type=kind, filename=filename)
+    trip_key = decoded.client_trip_id or client_trip_id or hashlib.sha256(data).hexdigest()
+    vehicle = decoded.vehicle_id or vehicle_id
+    wheelbase = decoded.wheelbase_m if decoded.wheelbase_m is not None else wheelbase_m
+    if wheelbase is not None and decoded.recording.vehicle.wheelbase_m is None:
+        rec = replace(decoded.recording,
+                      vehicle=replace(decoded.recording.vehicle, wheelbase_m=wheelbase))
+        decoded = replace(decoded, recording=rec)
+    return Upload(data=data, content_type=kind, filename=filename, client_trip_id=trip_key,
+                  vehicle_id=vehicle, wheelbase_m=wheelbase, decoded=decoded)
+
+
+def create_trip(*, session: Session, device: Device, upload: Upload) -> tuple[Trip, bool]:
+    """Store the trip and its raw upload and enqueue it (after the commit); the same
+    client_trip_id again returns the stored trip, and ``created`` is False."""
+    existing = repository.find_by_client_id(session, device.id, upload.client_trip_id)
+    if existing is not None:
+        return existing, False
+    try:
+        with session.begin_nested():
+            vehicle = None
+            if upload.vehicle_id is not None:
+                vehicle = vehicles_service.get_or_create_vehicle(
+                    session=session, device_id=device.id, external_id=upload.vehicle_id,
+                    wheelbase_m=upload.wheelbase_m)
+                session.flush()
+            now = utcnow()
+            trip = Trip(
+                device_id=device.id, client_trip_id=upload.client_trip_id,
+                vehicle_id=vehicle.id if vehicle else None, status=TripStatus.queued,
+                source=upload.decoded.source, notes=list(upload.decoded.notes),
+                start_time_known=upload.decoded.start_time_known, wheelbase_m=upload.wheelbase_m,
+                uploaded_at=now, enqueued_at=now, attempts=0,
+                duration_s=upload.decoded.recording.duration_s,
+            )
+            session.add(trip)
+            session.flush()
+            session.add(TripUpload(
+                trip_id=trip.id, content_type=upload.content_type, filename=upload.filename,
+                size_bytes=len(upload.data), sha256=hashlib.sha256(upload.data).hexdigest(),
+                data=zlib.compress(upload.data, 1),
+            ))
+            session.flush()
+    except IntegrityError:  # the same upload arrived twice at once
+        existing = repository.find_by_client_id(session, device.id, upload.client_trip_id)
+        if existing is None:
+            raise
+        return existing, False
+    enqueue(session, PROCESS_TRIP, trip.id)
+    return trip, True
+
+
+def get_trip(*, session: Session, device: Device, trip_id: str) -> Trip:
+    """The device's own trip (404 for anyone else's)."""
+    trip = session.get(Trip, trip_id)
+    if trip is None or trip.device_id != device.id:
+        raise NotFound(f"This device has no trip {trip_id!r}.", field="trip_id")
+    return trip
+
+
+def trip_out(trip: Trip, vehicle_external_id: str | None) -> TripOut:
+    result = trip.result or {}
+    vehicle = result.get("vehicle")
+    if vehicle is not None:
+        vehicle = {**vehicle, "id": vehicle_external_id}
+    return TripOut(
+        trip_id=trip.id, client_trip_id=trip.client_trip_id, status=trip.status,
+        error=trip.error, source=trip.source, notes=list(trip.notes or []),
+        uploaded_at=as_utc(trip.uploaded_at), finished_at=as_utc(trip.finished_at),
+        distance_m=trip.distance_m, duration_s=trip.duration_s, vehicle=vehicle,
+        anomalies=result.get("anomalies", []), roughness=result.get("roughness", []),
+        warnings=result.get("warnings", []),
+    )
+
+
+def read_trip(*, session: Session, device: Device, trip_id: str) -> TripOut:
+    trip = get_trip(session=session, device=device, trip_id=trip_id)
+    vehicle = session.get(Vehicle, trip.vehicle_id) if trip.vehicle_id is not None else None
+    return trip_out(trip, vehicle.external_id if vehicle else None)
+
+
+def read_profile(*, session: Session, device: Device, trip_id: str) -> ProfileOut:
+    """The trip's estimated profile (409 while it is not done)."""
+    trip = get_trip(session=session, device=device, trip_id=trip_id)
+    row = session.get(TripProfile, trip.id)
+    if row is None:
+        raise ServiceError(f"The trip is {trip.status}; its profile exists once it is done.",
+                           field="trip_id", status_code=409)
+    return ProfileOut.model_validate_json(zlib.decompress(row.data))
+
+
+# -- processing (the worker side) -----------------------------------------------------------
+
+def _num(x: float | None, digits: int) -> float | None:
+    if x is None or not math.isfinite(x):
+        return None
+    return round(float(x), digits)
+
+
+def result_json(result: TripResult, public_seqs: set[int]) -> dict:
+    v = result.vehicle
+    return {
+        "vehicle": {
+            "natural_frequency_hz": _num(v.natural_frequency_hz, 4),
+            "damping_ratio": _num(v.damping_ratio, 4),
+            "wheelbase_m": _num(v.wheelbase_m, 3) if v.wheelbase_m is not None else None,
+            "source": SOURCE_NAMES.get(v.source, "default"),
+        },
+        "anomalies": [
+            {
+                "type": a.type, "height_m": round(float(a.height_m), 4),
+                "length_m": round(float(a.length_m), 3),
+                "lat": round(float(a.lat), 8), "lon": round(float(a.lon), 8),
+                "start": {"lat": _num(a.start_lat, 8), "lon": _num(a.start_lon, 8)},
+                "end": {"lat": _num(a.end_lat, 8), "lon": _num(a.end_lon, 8)},
+                "speed_mps": _num(a.speed_mps, 3), "confidence": round(float(a.confidence), 3),
+                "public": i in public_seqs,
+            }
+            for i, a in enumerate(result.anomalies)
+            if math.isfinite(a.lat) and math.isfinite(a.lon)
+        ],
+        "roughness": [
+            {"start_m": round(float(r.start_m), 2), "end_m": round(float(r.end_m), 2),
+             "iri_m_per_km": _num(r.iri_m_per_km, 3), "lat": _num(r.lat, 8),
+             "lon": _num(r.lon, 8)}
+            for r in result.roughness
+        ],
+        "warnings": list(result.diagnostics.warnings),
+    }
+
+
+def profile_blob(result: TripResult) -> bytes:
+    p = result.profile
+    body = {
+        "distance_m": [round(float(x), 3) for x in p.distance_m],
+        "elevation_m": [_num(x, 5) for x in p.elevation_m],
+        "lat": [_num(x, 8) for x in p.lat],
+        "lon": [_num(x, 8) for x in p.lon],
+    }
+    return zlib.compress(json.dumps(body, separators=(",", ":")).encode(), 6)
+
+
+def load_recording(session: Session, trip: Trip) -> Recording:
+    """Import the stored upload again and give it the vehicle's prior (VehicleHints)."""
+    upload = session.get(TripUpload, trip.id)
+    if upload is None:
+        raise RecordingError("The trip's upload is missing.", "body")
+    try:
+        decoded = decode_upload(zlib.decompress(upload.data), content_type=upload.content_type,
+                                filename=upload.filename)
+    except ServiceError as exc:
+        raise RecordingError(exc.detail, exc.field) from None
+    rec = decoded.recording
+    vehicle = session.get(Vehicle, trip.vehicle_id) if trip.vehicle_id is not None else None
+    prior = vehicles_service.prior_hints(vehicle, wheelbase_m=trip.wheelbase_m)
+    own = rec.vehicle
+    hints = replace(
+        own,
+        wheelbase_m=own.wheelbase_m if own.wheelbase_m is not None else prior.wheelbase_m,
+        natural_frequency_hz=own.natural_frequency_hz if own.natural_frequency_hz is not None
+        else prior.natural_frequency_hz,
+        damping_ratio=own.damping_ratio if own.damping_ratio is not None
+        else prior.damping_ratio,
+    )
+    return replace(rec, vehicle=hints)
+
+
+def _start_time(trip: Trip, rec: Recording) -> tuple[datetime, float]:
+    t0 = float(rec.accelerometer.t[0])
+    if trip.start_time_known and t0 > _UNIX_EPOCH_FLOOR:
+        return datetime.fromtimestamp(t0, UTC), t0
+    return as_utc(trip.uploaded_at), t0
+
+
+def fail_trip(*, session: Session, trip_id: str, claim: int | None, error: str) -> None:
+    trip = repository.lock(session, trip_id)
+    if trip is None or (claim is not None and trip.attempts != claim):
+        return
+    trip.status = TripStatus.failed
+    trip.error = error
+    trip.finished_at = utcnow()
+
+
+def store_result(
+    *, session: Session, settings: Settings, trip_id: str, claim: int | None,
+    recording: Recording, result: TripResult,
+) -> bool:
+    """Store a trip's result in one transaction: its JSON and profile, the vehicle's estimate,
+    and its detections merged into the anomalies. False when another worker took the trip."""
+    trip = repository.lock(session, trip_id)
+    if trip is None:
+        return False
+    if claim is not None and (trip.status != TripStatus.processing or trip.attempts != claim):
+        return False
+    start_time, t0 = _start_time(trip, recording)
+    sightings = anomalies_service.sightings_from_result(
+        result, settings=settings, start_time=start_time, t0=t0)
+    anomalies_service.merge_trip_detections(session=session, trip_id=trip.id,
+                                            device_id=trip.device_id, sightings=sightings,
+                                            settings=settings)
+    if trip.vehicle_id is not None:
+        vehicles_service.record_estimate(session=session, vehicle_id=trip.vehicle_id,
+                                         trip_id=trip.id, parameters=result.vehicle)
+    trip.result = result_json(result, {s.seq for s in sightings})
+    profile = session.get(TripProfile, trip.id)
+    if profile is None:
+        session.add(TripProfile(trip_id=trip.id, data=profile_blob(result)))
+    else:
+        profile.data = profile_blob(result)
+    trip.distance_m = float(result.distance_m)
+    trip.duration_s = float(result.duration_s)
+    trip.status = TripStatus.done
+    trip.error = None
+    trip.finished_at = utcnow()
+    return True
+
+
+def run_trip_job(
+    *, session_factory: sessionmaker[Session], settings: Settings, trip_id: str
+) -> str:
+    """Process one trip: claim it, run the engine, store the result. Returns the outcome
+    ("done", "failed", "skipped"). A recording the engine rejects ends failed with its
+    sentence; any other error puts the trip back in the queue and is raised (to retry)."""
+    from app.engine import process_recording
+
+    now = utcnow()
+    with session_factory() as session:
+        stale = now - timedelta(seconds=settings.stuck_after_s)
+        claim = repository.claim(session, trip_id, now, stale)
+        session.commit()
+    if claim is None:
+        return "skipped"
+    if claim > settings.max_attempts:
+        with session_factory() as session:
+            fail_trip(session=session, trip_id=trip_id, claim=claim,
+                      error=f"The trip could not be processed after {settings.max_attempts} "
+                      "attempts (an internal error, which has been logged).")
+            session.commit()
+        return "failed"
+    try:
+        with session_factory() as session:
+            trip = session.get(Trip, trip_id)
+            if trip is None:
+                return "skipped"
+            recording = load_recording(session, trip)
+            session.rollback()
+        result = process_recording(recording)
+        with session_factory() as session:
+            stored = store_result(session=session, settings=settings, trip_id=trip_id,
+                                  claim=claim, recording=recording, result=result)
+            session.commit()
+        return "done" if stored else "skipped"
+    except RecordingError as exc:
+        with session_factory() as session:
+            fail_trip(session=session, trip_id=trip_id, claim=claim, error=str(exc))
+            session.commit()
+        return "failed"
+    except Exception:
+        try:
+            with session_factory() as session:
+                requeue(session=session, trip_id=trip_id, claim=claim)
+                session.commit()
+        except Exception:
+            log.exception("trip %s: could not put it back in the queue", trip_id)
+        raise
+
+
+def requeue(*, session: Session, trip_id: str, claim: int | None) -> None:
+    """Put a trip whose processing crashed back to queued (a retry may claim it)."""
+    trip = repository.lock(session, trip_id)
+    if trip is not None and trip.status == TripStatus.processing and (
+            claim is None or trip.attempts == claim):
+        trip.status = TripStatus.queued
+
+
+def sweep_stuck_trips(
+    *, session: Session, settings: Settings, include_fresh: bool = False, limit: int = 1000
+) -> list[str]:
+    """Trips queued or processing for longer than ``stuck_after_s`` (a lost job, a killed
+    worker): marks them enqueued now and returns their ids to enqueue again."""
+    now = utcnow()
+    cutoff = now - timedelta(seconds=settings.stuck_after_s)
+    trips = repository.stuck(session, cutoff, include_fresh=include_fresh, limit=limit)
+    for t in trips:
+        t.enqueued_at = now
+    session.flush()
+    return [t.id for t in trips]
