@@ -72,7 +72,7 @@ def describe_validation_errors(errors: list[dict]) -> tuple[str, str | None, lis
         return "The request is not valid.", None, []
     first = items[0]
     sentence = first["message"]
-    if first["field"] and first["field"] not in sentence:
+    if first["field"] and not sentence.startswith(first["field"]):
         sentence = f"{first['field']}: {sentence}"
     if not sentence.endswith("."):
         sentence += "."

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import time
 from typing import Annotated
 
 from fastapi import APIRouter, Path, Query, Request
@@ -50,7 +51,7 @@ async def upload_trip(
     upload = await run_in_threadpool(
         service.read_upload, data, content_type=request.headers.get("content-type"),
         filename=filename, client_trip_id=client_trip_id, vehicle_id=vehicle_id,
-        wheelbase_m=wheelbase_m,
+        wheelbase_m=wheelbase_m, received_at=time.time(),
     )
     trip, created = await run_in_threadpool(
         service.create_trip, session=session, device=device, upload=upload)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import importlib
 import json
 import logging
 import math
@@ -29,6 +28,7 @@ from app.core.jobs import PROCESS_TRIP, enqueue
 from app.devices.models import Device
 from app.engine.recording import Recording, RecordingError
 from app.engine.results import TripResult
+from app.importers import UploadError, default_client_trip_id, load_upload
 from app.importers.native import NativeTrip, to_recording
 from app.trips import repository
 from app.trips.models import Trip, TripProfile, TripStatus, TripUpload
@@ -39,7 +39,6 @@ from app.vehicles.models import Vehicle
 log = logging.getLogger(__name__)
 
 JSON_TYPES = {"application/json", "text/json"}
-ZIP_TYPES = {"application/zip", "application/x-zip-compressed", "application/x-zip"}
 SOURCE_NAMES = {"recording": "trip", "prior": "vehicle", "default": "default"}
 #: Unix times before this are read as times from the start of the recording.
 _UNIX_EPOCH_FLOOR = 1e8
@@ -69,6 +68,8 @@ class Upload:
     vehicle_id: str | None
     wheelbase_m: float | None
     decoded: Decoded
+    #: Unix time of the upload (the start of recordings with relative times only).
+    received_at: float
 
 
 def media_type(header: str | None) -> str:
@@ -98,13 +99,15 @@ def decode_transfer(body: bytes, content_encoding: str | None, settings: Setting
 
 
 def _first_byte(data: bytes) -> bytes:
-    stripped = data.lstrip(b" \t\r\n\xef\xbb\xbf")
-    return stripped[:1]
+    return data[:64].lstrip(b" \t\r\n")[:1]
 
 
-def decode_upload(data: bytes, *, content_type: str, filename: str | None = None) -> Decoded:
-    """The Recording in an upload: the project's JSON, or (via ``app.importers``) a phone
-    app's export. Raises ServiceError (415 or 422) naming what is wrong."""
+def decode_upload(
+    data: bytes, *, content_type: str, filename: str | None = None,
+    received_at: float | None = None,
+) -> Decoded:
+    """The Recording in an upload: the project's JSON (parsed here, fast), or a phone app's
+    export (by ``app.importers.load_upload``). Raises ServiceError (413, 415 or 422)."""
     kind = media_type(content_type)
     if kind in JSON_TYPES and _first_byte(data) == b"{":
         try:
@@ -116,43 +119,21 @@ def decode_upload(data: bytes, *, content_type: str, filename: str | None = None
         except RecordingError as exc:
             raise InvalidInput(str(exc), field=exc.field) from None
         v = native.vehicle
-        return Decoded(recording=rec, source="native", notes=(),
+        return Decoded(recording=rec, source="pavetrace-json", notes=(),
                        start_time_known=float(rec.accelerometer.t[0]) > _UNIX_EPOCH_FLOOR,
                        client_trip_id=native.client_trip_id,
                        vehicle_id=v.id if v else None, wheelbase_m=v.wheelbase_m if v else None)
-    if kind in JSON_TYPES and not data.strip():
-        raise InvalidInput("The body is empty; a JSON trip was expected.", field="body")
-    if kind in JSON_TYPES and _first_byte(data) != b"[":
-        raise InvalidInput(
-            "The body is not a JSON object (the project's trip) or array (a Sensor Logger export).",
-            field="body")
-    loader = _importer()
-    if loader is None or kind not in (JSON_TYPES | ZIP_TYPES | {"application/octet-stream"}):
-        accepted = "application/json or application/zip" if loader else "application/json"
-        raise UnsupportedMediaType(
-            f"Content-Type {kind or '(none)'!r} is not accepted; send {accepted}.",
-            field="Content-Type")
     try:
-        imported = loader(data, content_type=kind, filename=filename)
+        imported = load_upload(data, content_type=kind, filename=filename,
+                               received_at=received_at)
+    except UploadError as exc:
+        raise ServiceError(exc.message, status_code=exc.status_code, field=exc.field) from None
     except RecordingError as exc:
         raise InvalidInput(str(exc), field=exc.field) from None
-    except Exception as exc:
-        status = getattr(exc, "status_code", None) or getattr(exc, "status", None)
-        if isinstance(status, int) and 400 <= status < 500:
-            raise ServiceError(str(exc), status_code=status,
-                               field=getattr(exc, "field", None)) from None
-        raise
     return Decoded(recording=imported.recording, source=str(imported.source),
                    notes=tuple(imported.notes), start_time_known=bool(imported.start_time_known),
-                   client_trip_id=None, vehicle_id=None, wheelbase_m=None)
-
-
-def _importer():
-    try:
-        module = importlib.import_module("app.importers")
-    except ImportError:
-        return None
-    return getattr(module, "load_upload", None)
+                   client_trip_id=imported.client_trip_id, vehicle_id=imported.vehicle_id,
+                   wheelbase_m=imported.wheelbase_m)
 
 
 def _validation_error(exc: ValidationError) -> InvalidInput:
@@ -169,14 +150,14 @@ def _validation_error(exc: ValidationError) -> InvalidInput:
 
 def read_upload(
     data: bytes, *, content_type: str | None, filename: str | None, client_trip_id: str | None,
-    vehicle_id: str | None, wheelbase_m: float | None,
+    vehicle_id: str | None, wheelbase_m: float | None, received_at: float,
 ) -> Upload:
     """Check an upload completely (nothing half-valid is ever stored)."""
     if not data:
-        raise InvalidInput("The body is empty; a trip was expected.", field="body")
+        raise InvalidInput("The body is empty (0 bytes); a trip was expected.", field="body")
     kind = media_type(content_type)
-    decoded = decode_upload(data, content_type=kind, filename=filename)
-    trip_key = decoded.client_trip_id or client_trip_id or hashlib.sha256(data).hexdigest()
+    decoded = decode_upload(data, content_type=kind, filename=filename, received_at=received_at)
+    trip_key = decoded.client_trip_id or client_trip_id or default_client_trip_id(data)
     vehicle = decoded.vehicle_id or vehicle_id
     wheelbase = decoded.wheelbase_m if decoded.wheelbase_m is not None else wheelbase_m
     if wheelbase is not None and decoded.recording.vehicle.wheelbase_m is None:
@@ -184,7 +165,8 @@ def read_upload(
                       vehicle=replace(decoded.recording.vehicle, wheelbase_m=wheelbase))
         decoded = replace(decoded, recording=rec)
     return Upload(data=data, content_type=kind, filename=filename, client_trip_id=trip_key,
-                  vehicle_id=vehicle, wheelbase_m=wheelbase, decoded=decoded)
+                  vehicle_id=vehicle, wheelbase_m=wheelbase, decoded=decoded,
+                  received_at=received_at)
 
 
 def create_trip(*, session: Session, device: Device, upload: Upload) -> tuple[Trip, bool]:
@@ -201,7 +183,7 @@ def create_trip(*, session: Session, device: Device, upload: Upload) -> tuple[Tr
                     session=session, device_id=device.id, external_id=upload.vehicle_id,
                     wheelbase_m=upload.wheelbase_m)
                 session.flush()
-            now = utcnow()
+            now = datetime.fromtimestamp(upload.received_at, UTC)
             trip = Trip(
                 device_id=device.id, client_trip_id=upload.client_trip_id,
                 vehicle_id=vehicle.id if vehicle else None, status=TripStatus.queued,
@@ -324,7 +306,8 @@ def load_recording(session: Session, trip: Trip) -> Recording:
         raise RecordingError("The trip's upload is missing.", "body")
     try:
         decoded = decode_upload(zlib.decompress(upload.data), content_type=upload.content_type,
-                                filename=upload.filename)
+                                filename=upload.filename,
+                                received_at=as_utc(trip.uploaded_at).timestamp())
     except ServiceError as exc:
         raise RecordingError(exc.detail, exc.field) from None
     rec = decoded.recording
