@@ -176,3 +176,27 @@ def test_scaled_changes_what_it_says():
     assert body_mode(stiffer).frequency_hz > body_mode(car).frequency_hz
     softer_damped = car.scaled(damping=0.5)
     assert body_mode(softer_damped).damping_ratio < body_mode(car).damping_ratio
+
+
+@pytest.mark.parametrize("f_road", [0.8, 3.0, 10.5])
+def test_half_car_harmonic_response_matches_its_transfer_function(f_road):
+    # the front wheel rides a sinusoid, the rear a flat road: the steady response of
+    # (z, theta) is Im(G(i w) e^{i w t}) with G = C (i w I - A)^-1 B u_hat
+    car = HalfCar()
+    a, b = state_space(car)
+    w = 2 * np.pi * f_road
+    amp = 0.005
+    u_hat = np.array([1.0, 1j * w, 0.0, 0.0, 0.0]) * amp
+    s_hat = np.linalg.solve(1j * w * np.eye(8) - a, b @ u_hat)
+    dt = 0.001
+    t = np.arange(0.0, 25.0, dt)
+    motion = simulate_car(car, dt, amp * np.sin(w * t), np.zeros(t.size))
+    late = t > 20
+    phasor = np.exp(1j * w * t[late])
+    np.testing.assert_allclose(motion.body_z_m[late], np.imag(s_hat[0] * phasor),
+                               atol=2e-3 * abs(s_hat[0]) + 1e-9)
+    np.testing.assert_allclose(motion.pitch_rad[late], np.imag(s_hat[1] * phasor),
+                               atol=2e-3 * abs(s_hat[1]) + 1e-9)
+    acc_hat = -(w**2) * s_hat[0]
+    np.testing.assert_allclose(motion.body_acc_mps2[late], np.imag(acc_hat * phasor),
+                               atol=3e-3 * abs(acc_hat))
