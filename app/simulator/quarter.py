@@ -32,6 +32,15 @@ from app.engine.recording import Recording, VehicleHints, make_recording
 G = 9.80665
 #: Mean Earth radius (m), IUGG.
 EARTH_RADIUS_M = 6_371_008.8
+#: The paper's speed study (Section 4.2), m/s, on the Figure 4 road with amplitudes x2.
+PAPER_SPEEDS_MPS = (2.6, 5.1, 6.0, 7.8, 9.4, 11.1, 13.6)
+#: The paper's vehicle study (Section 4.1): ten natural frequencies (rad/s) at zeta = 0.5,
+#: evenly spaced here (the paper gives only the range) ...
+PAPER_WN_RADPS = tuple(float(w) for w in np.linspace(7.32, 10.67, 10))
+#: ... and ten damping ratios at wn = 9.68 rad/s.
+PAPER_DAMPING_RATIOS = tuple(float(z) for z in np.linspace(0.3, 0.65, 10))
+#: The paper's Figure 3 car: 1.18 Hz, zeta 0.5, at 2.24 m/s.
+PAPER_FIGURE3_CAR = (1.18, 0.5, 2.24)
 #: Where paper-style recordings start: Blacksburg, Virginia, the paper's test site.
 PAPER_START = (37.2296, -80.4139)
 
