@@ -101,7 +101,8 @@ def vertical_acceleration(
     *,
     fs: float | None = None,
     gravity_cutoff_hz: float = 0.25,
-    turn_rate_deg_s: float = 4.0,
+    magnitude_cutoff_hz: float = 0.02,
+    turn_rate_deg_s: float = 10.0,
     guard_s: float = 2.0,
 ) -> VerticalSignal:
     """Vertical acceleration of one part of a recording (no pause over 0.2 s).
@@ -117,7 +118,11 @@ def vertical_acceleration(
     fs : float, optional
         Rate to resample to; the median rate by default.
     gravity_cutoff_hz : float
-        Cut-off of the low-pass that finds gravity's direction and magnitude.
+        Cut-off of the low-pass that finds gravity's direction.
+    magnitude_cutoff_hz : float
+        Cut-off of the low-pass that finds gravity's magnitude plus the sensor's
+        bias: far below any road feature's frequencies (a 4 m hump crossed at
+        2 m/s lasts 2 s), so that removing it removes none of the road.
     turn_rate_deg_s : float
         A turn of gravity's direction faster than this marks the phone as moving.
     guard_s : float
@@ -153,7 +158,7 @@ def vertical_acceleration(
     u = g / norm[:, None]
     proj = np.einsum("ij,ij->i", a, u)
     # magnitude of gravity (plus the sensor's bias) as the projection's slow part
-    slow = _lowpass(proj, fs, gravity_cutoff_hz)
+    slow = _lowpass(proj, fs, magnitude_cutoff_hz)
     acc = proj - slow
 
     # how fast the vertical turns in the phone's frame

@@ -1,0 +1,147 @@
+"""Ready-made simulated trips and the scoring of the engine's findings against their truth.
+
+Used by ``pavetrace simulate``, the test suites and ``benchmarks/accuracy.py``:
+one place that says how a detection is matched to a true feature, so that every
+figure the project reports is computed the same way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.engine.results import Anomaly
+from app.simulator.halfcar import QuarterCar, body_mode, random_car
+from app.simulator.road import make_road
+from app.simulator.trip import SimulatedTrip, simulate_trip
+
+#: A detection of the same type whose centre the car passed within this
+#: distance (m) of the true feature's centre is that feature. Matched by time,
+#: so that the GPS's drift along the trip does not count against the engine.
+MATCH_RADIUS_M = 2.5
+
+
+def simulated_trip(
+    *,
+    seed: int = 1,
+    road_seed: int = 1,
+    length_m: float = 1500.0,
+    road_class: str = "B",
+    cruise_speed_mps: float = 6.0,
+    noise: float = 0.05,
+    n_bumps: int = 5,
+    n_potholes: int = 5,
+    quarter_car: tuple[float, float] | None = None,
+    **trip_options,
+) -> SimulatedTrip:
+    """A random realistic car (seeded by ``seed``) over a road seeded by ``road_seed``.
+
+    ``quarter_car=(natural_frequency_hz, damping_ratio)`` drives the SDOF car instead.
+    """
+    road = make_road(road_seed, length_m, road_class, n_bumps, n_potholes)
+    if quarter_car is not None:
+        car = QuarterCar(*quarter_car)
+    else:
+        car = random_car(np.random.default_rng([seed, 7]))
+    return simulate_trip(road, car, seed=seed, cruise_speed_mps=cruise_speed_mps, noise=noise,
+                         **trip_options)
+
+
+def truth_dict(trip: SimulatedTrip) -> dict:
+    """The ground truth of a simulated trip as JSON-ready data."""
+    t = trip.truth
+    mode = body_mode(t.car)
+    return {
+        "car": {
+            "body_bounce_hz": mode.frequency_hz,
+            "body_bounce_damping_ratio": mode.damping_ratio,
+            "modes": [{"name": m.name, "frequency_hz": m.frequency_hz,
+                       "damping_ratio": m.damping_ratio} for m in t.modes],
+            "wheelbase_m": t.wheelbase_m,
+        },
+        "features": [
+            {"type": f.feature.type, "height_m": f.feature.height_m,
+             "length_m": f.feature.length_m, "shape": f.feature.shape,
+             "lat": f.lat, "lon": f.lon, "trip_distance_m": f.trip_distance_m,
+             "speed_mps": f.speed_mps}
+            for f in t.features
+        ],
+    }
+
+
+@dataclass(frozen=True)
+class Match:
+    """A true feature and the detection that found it (None when missed)."""
+
+    type: str
+    true_height_m: float
+    true_length_m: float
+    true_distance_m: float
+    detected: Anomaly | None
+
+    @property
+    def height_error_m(self) -> float:
+        return abs(self.detected.height_m - self.true_height_m) if self.detected else float("nan")
+
+    @property
+    def length_error_m(self) -> float:
+        return abs(self.detected.length_m - self.true_length_m) if self.detected else float("nan")
+
+
+@dataclass(frozen=True)
+class Score:
+    """Detections of one or more trips against the truth."""
+
+    matches: tuple[Match, ...]
+    false_positives: tuple[Anomaly, ...]
+    detections: int
+
+    def recall(self, min_bump_m: float = 0.05, min_pothole_m: float = 0.03) -> float:
+        """Share of the features at least this high (bumps) or deep (potholes) found."""
+        big = [m for m in self.matches if _is_target(m, min_bump_m, min_pothole_m)]
+        return sum(m.detected is not None for m in big) / len(big) if big else float("nan")
+
+    def precision(self) -> float:
+        """Share of detections that are a true feature (of any size)."""
+        return 1.0 - len(self.false_positives) / self.detections if self.detections else float("nan")
+
+    def errors(self, min_bump_m: float = 0.05, min_pothole_m: float = 0.03):
+        """(height errors, length errors) in m of the found target features."""
+        found = [m for m in self.matches
+                 if m.detected is not None and _is_target(m, min_bump_m, min_pothole_m)]
+        return (np.array([m.height_error_m for m in found]),
+                np.array([m.length_error_m for m in found]))
+
+    def __add__(self, other: Score) -> Score:
+        return Score(self.matches + other.matches, self.false_positives + other.false_positives,
+                     self.detections + other.detections)
+
+
+def _is_target(m: Match, min_bump_m: float, min_pothole_m: float) -> bool:
+    if m.type == "speed_bump":
+        return m.true_height_m >= min_bump_m - 1e-9
+    return -m.true_height_m >= min_pothole_m - 1e-9
+
+
+def score(trip: SimulatedTrip, anomalies, radius_m: float = MATCH_RADIUS_M) -> Score:
+    """Match each true feature with the nearest detection of its type within ``radius_m``.
+
+    Distance is measured in time (when the front wheel was over the centre)
+    times the true speed there.
+    """
+    anomalies = list(anomalies)
+    used: set[int] = set()
+    matches = []
+    for f in trip.truth.features:
+        best, best_d = None, radius_m
+        for i, a in enumerate(anomalies):
+            d = abs(a.t - f.t_centre_s) * f.speed_mps
+            if i not in used and a.type == f.feature.type and d <= best_d:
+                best, best_d = i, d
+        if best is not None:
+            used.add(best)
+        matches.append(Match(f.feature.type, f.feature.height_m, f.feature.length_m,
+                             f.trip_distance_m, anomalies[best] if best is not None else None))
+    false = tuple(a for i, a in enumerate(anomalies) if i not in used)
+    return Score(tuple(matches), false, len(anomalies))
