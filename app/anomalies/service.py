@@ -129,18 +129,30 @@ def refresh_anomaly(session: Session, anomaly: Anomaly) -> bool:
     return True
 
 
-def remove_trip_detections(*, session: Session, trip_id: str) -> None:
-    """Take a trip's detections out of the anomalies (before it is merged again)."""
+def remove_trip_detections(*, session: Session, trip_id: str) -> set[int]:
+    """Take a trip's detections out of the anomalies (before it is merged again); returns
+    the anomalies it touched. Those left without detections are kept until
+    :func:`drop_empty` so that a reprocessed trip finds its own anomalies (same ids) again."""
     old = repository.detections_of_trip(session, trip_id)
     if not old:
-        return
+        return set()
     touched = {d.anomaly_id for d in old}
     session.execute(delete(Detection).where(Detection.trip_id == trip_id))
     session.flush()
     for anomaly_id in sorted(touched):
         anomaly = session.get(Anomaly, anomaly_id)
-        if anomaly is not None:
+        if anomaly is not None and repository.detections_of(session, anomaly_id):
             refresh_anomaly(session, anomaly)
+    session.flush()
+    return touched
+
+
+def drop_empty(session: Session, anomaly_ids: set[int]) -> None:
+    """Delete the anomalies among ``anomaly_ids`` that no detection supports any more."""
+    for anomaly_id in sorted(anomaly_ids):
+        anomaly = session.get(Anomaly, anomaly_id)
+        if anomaly is not None and not repository.detections_of(session, anomaly_id):
+            session.delete(anomaly)
     session.flush()
 
 
@@ -149,7 +161,7 @@ def merge_trip_detections(
 ) -> list[int]:
     """Replace the trip's detections and merge them into anomalies; returns their anomaly ids."""
     _lock_cells(session, sightings, settings)
-    remove_trip_detections(session=session, trip_id=trip_id)
+    touched = remove_trip_detections(session=session, trip_id=trip_id)
     ids = []
     for s in sightings:
         box = geo.box_around(s.lat, s.lon, settings.merge_radius_max_m)
@@ -173,6 +185,7 @@ def merge_trip_detections(
         refresh_anomaly(session, best)
         session.flush()
         ids.append(best.id)
+    drop_empty(session, touched - set(ids))
     return ids
 
 

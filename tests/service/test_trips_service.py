@@ -1,0 +1,165 @@
+"""Trips: stored whole before the job is sent, processed once, failed with a sentence when
+the engine refuses the recording, and found again by the sweep when stuck."""
+
+from __future__ import annotations
+
+import json
+from datetime import timedelta
+
+import pytest
+from sqlalchemy import func, select
+from sqlalchemy.orm import sessionmaker
+
+from app.core.config import Settings
+from app.core.db import make_engine, utcnow
+from app.core.jobs import PROCESS_TRIP, Job, commit_and_dispatch, rollback_and_drop
+from app.core.runtime import EmbeddedWorker
+from app.importers.native import from_recording
+from app.simulator import paper_recording, paper_road
+from app.trips import repository
+from app.trips.models import Trip, TripUpload
+from app.trips.service import create_trip, read_upload, run_trip_job, sweep_stuck_trips
+from tests.service.builders import parked_recording
+
+
+def _upload(rec, client_trip_id="trip-1", vehicle_id=None):
+    body = json.dumps(from_recording(rec, client_trip_id=client_trip_id,
+                                     vehicle_id=vehicle_id)).encode()
+    return read_upload(body, content_type="application/json", filename=None,
+                       client_trip_id=None, vehicle_id=None, wheelbase_m=None,
+                       received_at=1.8e9)
+
+
+@pytest.fixture
+def factory(session):
+    """Sessions of the code under test, inside the test's outer transaction."""
+    return sessionmaker(bind=session.connection(), join_transaction_mode="create_savepoint",
+                        expire_on_commit=False)
+
+
+def test_the_same_client_trip_id_is_stored_once(session, device_factory):
+    d = device_factory()
+    up = _upload(parked_recording())
+    first, created = create_trip(session=session, device=d, upload=up)
+    again, created_again = create_trip(session=session, device=d, upload=up)
+    assert (created, created_again) == (True, False)
+    assert again.id == first.id
+    n = session.scalar(select(func.count()).select_from(TripUpload)
+                       .where(TripUpload.trip_id == first.id))
+    assert n == 1
+    other, created_other = create_trip(session=session, device=device_factory(), upload=up)
+    assert created_other
+    assert other.id != first.id
+
+
+def test_a_recording_the_engine_refuses_fails_with_its_sentence_once(session, factory,
+                                                                     device_factory, settings):
+    d = device_factory()
+    trip, _ = create_trip(session=session, device=d, upload=_upload(parked_recording()))
+    session.commit()
+    assert run_trip_job(session_factory=factory, settings=settings, trip_id=trip.id) == "failed"
+    session.refresh(trip)
+    assert trip.status == "failed"
+    assert "moved only" in trip.error
+    assert trip.error.endswith(".")
+    # not retried: a second job (a duplicate, the sweep) does nothing
+    assert run_trip_job(session_factory=factory, settings=settings, trip_id=trip.id) == "skipped"
+    assert trip.attempts == 1
+
+
+def test_a_trip_is_processed_once_and_its_vehicle_learns(session, factory, device_factory,
+                                                         settings):
+    d = device_factory()
+    run = paper_recording(paper_road(), with_hints=False, noise_sigma_mps2=0.01)
+    trip, _ = create_trip(session=session, device=d,
+                          upload=_upload(run.recording, vehicle_id="car"))
+    session.commit()
+    assert run_trip_job(session_factory=factory, settings=settings, trip_id=trip.id) == "done"
+    assert run_trip_job(session_factory=factory, settings=settings, trip_id=trip.id) == "skipped"
+    session.refresh(trip)
+    assert trip.status == "done"
+    assert trip.error is None
+    assert trip.result["vehicle"]["source"] in ("trip", "default")
+    assert trip.distance_m > 0
+    # the paper road is 37 m long: every detection is within 200 m of an end, so private
+    assert all(not a["public"] for a in trip.result["anomalies"])
+
+
+def test_a_crash_puts_the_trip_back_and_gives_up_after_max_attempts(session, factory,
+                                                                    device_factory):
+    settings = Settings(database_url="sqlite://", max_attempts=2)
+    d = device_factory()
+    trip, _ = create_trip(session=session, device=d, upload=_upload(parked_recording()))
+    session.get(TripUpload, trip.id).data = b"not zlib at all"  # a damaged row
+    session.commit()
+    for _ in range(2):
+        with pytest.raises(Exception, match="incorrect header|invalid"):
+            run_trip_job(session_factory=factory, settings=settings, trip_id=trip.id)
+        session.refresh(trip)
+        assert trip.status == "queued"  # a retry may claim it again
+    assert run_trip_job(session_factory=factory, settings=settings, trip_id=trip.id) == "failed"
+    session.refresh(trip)
+    assert "after 2 attempts" in trip.error
+
+
+def test_claims_exclude_each_other_until_stale(session, device_factory):
+    d = device_factory()
+    trip, _ = create_trip(session=session, device=d, upload=_upload(parked_recording()))
+    now = utcnow()
+    stale = now - timedelta(minutes=10)
+    assert repository.claim(session, trip.id, now, stale) == 1
+    assert repository.claim(session, trip.id, now, stale) is None  # another worker has it
+    later = now + timedelta(minutes=11)
+    assert repository.claim(session, trip.id, later, later - timedelta(minutes=10)) == 2
+
+
+def test_the_sweep_finds_stuck_trips_once_per_period(session, device_factory, settings):
+    d = device_factory()
+    stuck, _ = create_trip(session=session, device=d, upload=_upload(parked_recording(), "a"))
+    fresh, _ = create_trip(session=session, device=d, upload=_upload(parked_recording(), "b"))
+    crashed, _ = create_trip(session=session, device=d,
+                             upload=_upload(parked_recording(), "c"))
+    long_ago = utcnow() - timedelta(seconds=settings.stuck_after_s + 60)
+    stuck.enqueued_at = long_ago
+    crashed.status, crashed.started_at, crashed.enqueued_at = "processing", long_ago, long_ago
+    session.flush()
+    ids = sweep_stuck_trips(session=session, settings=settings)
+    assert stuck.id in ids
+    assert crashed.id in ids
+    assert fresh.id not in ids
+    assert not {stuck.id, crashed.id} & set(sweep_stuck_trips(session=session,
+                                                              settings=settings))
+    # on start the embedded worker takes every queued trip, however fresh
+    assert fresh.id in sweep_stuck_trips(session=session, settings=settings, include_fresh=True)
+
+
+def test_jobs_are_sent_after_the_commit_and_dropped_on_rollback(sqlite_url):
+    engine = make_engine(sqlite_url)
+    factory = sessionmaker(bind=engine, expire_on_commit=False)
+    settings = Settings(database_url=sqlite_url)
+    seen_committed = []
+
+    class CheckingDispatcher(EmbeddedWorker):
+        def dispatch(self, job: Job) -> None:
+            with factory() as other:  # another connection sees the row: it was committed
+                seen_committed.append(other.get(Trip, job.args[0]) is not None)
+            super().dispatch(job)
+
+    worker = CheckingDispatcher(settings=settings, session_factory=factory)
+    from app.devices.service import create_device
+
+    with factory() as s:
+        device, _ = create_device(session=s, label="jobs")
+        trip, _ = create_trip(session=s, device=device, upload=_upload(parked_recording(), "j1"))
+        assert worker.queue.empty()  # buffered, not sent
+        commit_and_dispatch(s, worker)
+    assert worker.queue.get_nowait() == trip.id
+    assert seen_committed == [True]
+    with factory() as s:
+        device = s.merge(device)
+        create_trip(session=s, device=device, upload=_upload(parked_recording(), "j2"))
+        rollback_and_drop(s)
+        commit_and_dispatch(s, worker)
+    assert worker.queue.empty()
+    engine.dispose()
+    assert PROCESS_TRIP == "pavetrace.process_trip"
