@@ -28,14 +28,22 @@ NOISE_WINDOW_M = 60.0
 class DetectionSettings:
     """Thresholds of the detector (m unless said)."""
 
-    min_height_m: float = 0.015
+    min_height_m: float = 0.02
     snr: float = 4.5
     edge_fraction: float = 0.2
     lobe_reach_m: float = 1.5
     lobe_fraction: float = 0.6
     max_length_m: float = 6.0
     #: length = width at ``edge_fraction`` of the peak times this factor
-    length_factor: float = 1.0
+    length_factor: float = 1.12
+    #: potholes are at most 1.5 m long (METHOD.md): a longer depression is a
+    #: sag of the road, which its roughness (IRI) describes
+    max_pothole_length_m: float = 2.5
+    #: a long, low swell (under 2.5 cm over more than 2.5 m) is roughness too
+    min_long_height_m: float = 0.025
+    long_m: float = 2.5
+    #: narrower than this, an event is not something a tyre can feel
+    min_length_m: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -123,6 +131,12 @@ def find_events(
         while hi < a.size - 1 and hi - p < max_half and residual[hi + 1] * np.sign(h) > edge:
             hi += 1
         if not usable[lo : hi + 1].all():
+            continue
+        length = (hi - lo + 1) * spacing_m
+        if (length < settings.min_length_m
+                or (h < 0 and length > settings.max_pothole_length_m)
+                or (abs(h) < settings.min_long_height_m and length > settings.long_m)):
+            taken[lo : hi + 1] = True
             continue
         snr = abs(h) / max(float(sigma[p]), 1e-4)
         conf = float(np.clip(1.0 - np.exp(-(snr - settings.snr + 1.0) / 3.0), 0.0, 1.0))
