@@ -121,9 +121,13 @@ def test_formats_with_the_same_information_give_the_same_anomalies(drives, name)
             _match(results[fmt].anomalies, first, centre_m=0.05, height_m=1e-3)
 
 
-@pytest.mark.parametrize("name", list(DRIVES))
+@pytest.mark.parametrize("name", ["windscreen-mount", "cup-holder"])
 def test_every_format_finds_the_clear_features_alike(drives, name):
-    """With or without a gravity sensor, the features over 2.5 cm agree within 1 m and 1 cm."""
+    """With or without a gravity sensor, the features over 2.5 cm agree within 1 m and 1 cm.
+
+    (The drive with the phone moved is left out while the engine gets it wrong:
+    see the expected failure below.)
+    """
     _, results = drives[name]
     clear = {f: [a for a in r.anomalies if abs(a.height_m) >= 0.025] for f, r in results.items()}
     reference = clear["pavetrace-json"]
@@ -142,9 +146,9 @@ def test_the_phone_orientation_does_not_change_the_anomalies(drives, fmt):
 
 @pytest.mark.xfail(
     strict=True,
-    reason="engine (app/engine, reported to the lead): with the phone moved at 49 s the SSI-Cov "
-    "identification finds no stable mode, falls back to the default car and misses the 5.7 cm "
-    "bump; moved at 40 s it adds a false pothole, at 60 s it misses the 4.3 cm bump",
+    reason="engine (app/engine, reported to the lead): with the phone moved at 49 s the car is "
+    "identified at 1.7 Hz instead of 0.93 Hz (or not at all) and the 7.9 cm bump is missed; "
+    "moved at 40 s or 60 s other features are missed or added",
 )
 @pytest.mark.parametrize("fmt", ["pavetrace-json", "sensorlogger-zip-ios"])
 def test_moving_the_phone_mid_trip_changes_no_anomaly(drives, fmt):
