@@ -11,9 +11,10 @@ the sensor's bias), so a phone whose calibration is off by 0.1 m/s^2 does not
 drift.
 
 Where the gravity direction turns quickly (the phone was picked up, knocked
-over, or moved to another holder), the projection is unreliable for a few
-seconds: those samples are flagged, and the engine neither identifies the car
-nor reports anomalies there.
+over, or moved to another holder), the samples are flagged and gravity's
+direction is found afresh on each side of the move, so the slow low-pass never
+smears one orientation into the other; the engine cuts the recording there as
+at a pause.
 """
 
 from __future__ import annotations
@@ -102,8 +103,8 @@ def vertical_acceleration(
     fs: float | None = None,
     gravity_cutoff_hz: float = 0.25,
     magnitude_cutoff_hz: float = 0.02,
-    turn_rate_deg_s: float = 10.0,
-    guard_s: float = 2.0,
+    turn_rate_deg_s: float = 25.0,
+    guard_s: float = 0.5,
 ) -> VerticalSignal:
     """Vertical acceleration of one part of a recording (no pause over 0.2 s).
 
@@ -124,7 +125,9 @@ def vertical_acceleration(
         bias: far below any road feature's frequencies (a 4 m hump crossed at
         2 m/s lasts 2 s), so that removing it removes none of the road.
     turn_rate_deg_s : float
-        A turn of gravity's direction faster than this marks the phone as moving.
+        A turn of gravity's direction (smoothed over 1 Hz) faster than this
+        marks the phone as moving; a car entering a bend at 0.3 g tilts it by
+        under 10 degrees per second, a hand moving the phone by far more.
     guard_s : float
         Seconds flagged on either side of such a turn.
 
@@ -145,31 +148,43 @@ def vertical_acceleration(
     """
     fs = nominal_rate(t) if fs is None else fs
     t0, a = resample_uniform(t, xyz, fs)
-    if a.shape[0] < 8:
-        return VerticalSignal(t0, fs, np.zeros(a.shape[0]), np.ones(a.shape[0], bool), float("nan"))
-    if gravity is not None:
-        _, g = resample_uniform(t, gravity, fs)
-        # the gravity sensor is already low-passed by the phone; smooth only lightly
-        g = _lowpass(g, fs, min(2.0, 0.4 * fs))
-    else:
-        g = _lowpass(a, fs, gravity_cutoff_hz)
-    norm = np.linalg.norm(g, axis=1)
-    norm[norm < 1e-6] = 1e-6
-    u = g / norm[:, None]
-    proj = np.einsum("ij,ij->i", a, u)
-    # magnitude of gravity (plus the sensor's bias) as the projection's slow part
-    slow = _lowpass(proj, fs, magnitude_cutoff_hz)
-    acc = proj - slow
+    n = a.shape[0]
+    g_sensor = None if gravity is None else resample_uniform(t, gravity, fs)[1]
+    if n < 8:
+        return VerticalSignal(t0, fs, np.zeros(n), np.ones(n, bool), float("nan"))
 
-    # how fast the vertical turns in the phone's frame
+    # 1. where the phone was moved: a quick turn of the (lightly smoothed) vertical
+    quick = _unit(_lowpass(a if g_sensor is None else g_sensor, fs, min(1.0, 0.4 * fs)))
     lag = max(1, int(round(0.25 * fs)))
-    cosang = np.clip(np.einsum("ij,ij->i", u[lag:], u[:-lag]), -1.0, 1.0)
-    rate = np.zeros(u.shape[0])
+    cosang = np.clip(np.einsum("ij,ij->i", quick[lag:], quick[:-lag]), -1.0, 1.0)
+    rate = np.zeros(n)
     rate[lag:] = np.degrees(np.arccos(cosang)) * fs / lag
     moving = rate > turn_rate_deg_s
     if moving.any():
         guard = int(round(guard_s * fs))
-        kernel = np.ones(2 * guard + 1)
-        moving = np.convolve(moving.astype(float), kernel, mode="same") > 0
-    tilt = float(np.degrees(np.median(np.arccos(np.clip(u[:, 2], -1.0, 1.0)))))
-    return VerticalSignal(t0, fs, acc, moving, tilt)
+        moving = np.convolve(moving.astype(float), np.ones(2 * guard + 1), mode="same") > 0
+
+    # 2. on each stretch where it stayed put, the vertical and the projection on it
+    acc = np.zeros(n)
+    tilt = []
+    edges = np.flatnonzero(np.diff(np.concatenate(([1], moving.astype(int), [1]))))
+    for i0, i1 in zip(edges[::2], edges[1::2], strict=True):
+        if i1 - i0 < 8:
+            moving[i0:i1] = True
+            continue
+        if g_sensor is not None:
+            # the gravity sensor is already low-passed by the phone; smooth only lightly
+            u = _unit(_lowpass(g_sensor[i0:i1], fs, min(2.0, 0.4 * fs)))
+        else:
+            u = _unit(_lowpass(a[i0:i1], fs, gravity_cutoff_hz))
+        proj = np.einsum("ij,ij->i", a[i0:i1], u)
+        # gravity's magnitude (plus the sensor's bias) is the projection's slow part
+        acc[i0:i1] = proj - _lowpass(proj, fs, magnitude_cutoff_hz)
+        tilt.append(np.degrees(np.median(np.arccos(np.clip(u[:, 2], -1.0, 1.0)))))
+    return VerticalSignal(t0, fs, acc, moving, float(np.median(tilt)) if tilt else float("nan"))
+
+
+def _unit(g: np.ndarray) -> np.ndarray:
+    norm = np.linalg.norm(g, axis=1)
+    norm[norm < 1e-6] = 1e-6
+    return g / norm[:, None]

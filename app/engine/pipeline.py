@@ -66,7 +66,7 @@ class EngineConfig:
     default_frequency_hz: float = 1.3
     default_damping_ratio: float = 0.3
     #: seconds at each end of a part that the detector leaves alone
-    edge_guard_s: float = 3.0
+    edge_guard_s: float = 1.5
     roughness_segment_m: float = 100.0
     detection: DetectionSettings = field(default_factory=DetectionSettings)
 
@@ -77,6 +77,23 @@ class _Part:
     speed: np.ndarray
     road: np.ndarray
     displacement: np.ndarray
+
+
+def _steady_pieces(v: VerticalSignal) -> list[VerticalSignal]:
+    """The stretches of a part where the phone stayed put in its holder.
+
+    Where the phone was moved, the projection on the vertical is wrong for a
+    moment; cutting the part there (as at a pause) keeps that moment out of
+    the filters, whose drift high-pass would otherwise ring for many seconds.
+    """
+    if not v.unreliable.any():
+        return [v]
+    out = []
+    for i0, i1 in _runs(~v.unreliable):
+        if (i1 - i0) / v.fs >= MIN_PART_S:
+            out.append(VerticalSignal(v.t0 + i0 / v.fs, v.fs, v.acc[i0:i1],
+                                      np.zeros(i1 - i0, bool), v.tilt_deg))
+    return out
 
 
 def _ordinary_driving(v: VerticalSignal, speed: np.ndarray) -> np.ndarray:
@@ -155,11 +172,12 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
     # 1. vertical acceleration, part by part
     fs = nominal_rate(acc.t)
     signals = [
-        vertical_acceleration(
-            acc.t[i0:i1], acc.xyz[i0:i1], None if acc.gravity is None else acc.gravity[i0:i1], fs=fs
-        )
+        piece
         for i0, i1 in split_parts(acc.t)
         if acc.t[i1 - 1] - acc.t[i0] >= MIN_PART_S
+        for piece in _steady_pieces(vertical_acceleration(
+            acc.t[i0:i1], acc.xyz[i0:i1], None if acc.gravity is None else acc.gravity[i0:i1],
+            fs=fs))
     ]
     if not signals:
         raise RecordingError(

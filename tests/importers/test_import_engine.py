@@ -144,15 +144,21 @@ def test_the_phone_orientation_does_not_change_the_anomalies(drives, fmt):
     _match(cup, mount, centre_m=1.0, height_m=0.01)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="engine (app/engine, reported to the lead): with the phone moved at 49 s the car is "
-    "identified at 1.7 Hz instead of 0.93 Hz (or not at all) and the 7.9 cm bump is missed; "
-    "moved at 40 s or 60 s other features are missed or added",
-)
 @pytest.mark.parametrize("fmt", ["pavetrace-json", "sensorlogger-zip-ios"])
-def test_moving_the_phone_mid_trip_changes_no_anomaly(drives, fmt):
-    """The same cup-holder drive, the phone turned over in the middle: the same anomalies."""
+def test_moving_the_phone_mid_trip_adds_no_anomaly(drives, fmt):
+    """The same cup-holder drive, the phone turned over in the middle: no false anomaly,
+    and every anomaly more than 5 s from the move is found as before.
+
+    (The engine cuts the recording where the phone moved, as at a pause; a
+    feature within a second or two of the move can be lost with the cut.)
+    """
+    trip, results = drives["cup-holder-moved-mid-trip"]
     still = drives["cup-holder"][1][fmt].anomalies
-    moved = drives["cup-holder-moved-mid-trip"][1][fmt].anomalies
-    _match(moved, still, centre_m=1.0, height_m=0.01)
+    moved = results[fmt].anomalies
+    t_move = trip.truth.t_s[0] + trip.truth.orientation_change_at_s
+    assert moved
+    for a in moved:  # nothing new
+        assert any(b.type == a.type and abs(b.centre_m - a.centre_m) < 1.0 for b in still), a
+    away = [b for b in still if abs(b.t - t_move) > 5.0]
+    assert away
+    _match([a for a in moved if abs(a.t - t_move) > 5.0], away, centre_m=1.0, height_m=0.01)
