@@ -105,6 +105,9 @@ class StabilizationDiagram:
     #: The chosen body mode (NaN when none was found).
     chosen_frequency_hz: float = float("nan")
     chosen_damping_ratio: float = float("nan")
+    #: Each pole's share of the output covariance: its modal amplitude 2 |c_i g_i|
+    #: over R_0 (None when not computed).
+    amplitude: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
