@@ -25,6 +25,8 @@ class Anomaly(Base):
     lon: Mapped[float] = mapped_column(Float)
     #: One-sigma uncertainty of the weighted mean position (m).
     accuracy_m: Mapped[float] = mapped_column(Float)
+    #: Root mean square of its detections' own accuracies (m): what the merge radius uses.
+    detection_accuracy_m: Mapped[float] = mapped_column(Float)
     height_m: Mapped[float] = mapped_column(Float)
     length_m: Mapped[float] = mapped_column(Float)
     confidence: Mapped[float] = mapped_column(Float)

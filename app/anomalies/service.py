@@ -1,9 +1,12 @@
 """Crowdsourcing: every trip's detections merged into public road anomalies.
 
 A detection joins the nearest anomaly of the same type within the merge radius
-``clip(2 sqrt(acc_d^2 + acc_a^2), min, max)`` (twice the combined one-sigma GPS
-error of the detection and of the anomaly's mean position), else it starts a
-new anomaly. An anomaly's position is the mean of its detections weighted by
+``clip(2 sqrt(acc_d^2 + acc_a^2), min, max)``, where acc_d is the detection's GPS
+accuracy and acc_a the root mean square of the accuracies of the anomaly's
+detections (not the shrinking uncertainty of their mean: phones under-report
+their error, and two sightings of one feature are measured to be within
+2 sqrt(acc_1^2 + acc_2^2) of each other 99 % of the time), else it starts a new
+anomaly. An anomaly's position is the mean of its detections weighted by
 1/accuracy^2, its height and length the medians, its observations the distinct
 trips and its devices the distinct devices. A trip's detections are replaced as
 a whole in one transaction, so processing a trip twice never counts it twice.
@@ -115,6 +118,7 @@ def refresh_anomaly(session: Session, anomaly: Anomaly) -> bool:
     anomaly.lat = float(np.sum(w * [r.lat for r in rows]) / w.sum())
     anomaly.lon = float(np.sum(w * [r.lon for r in rows]) / w.sum())
     anomaly.accuracy_m = float(1.0 / math.sqrt(w.sum()))
+    anomaly.detection_accuracy_m = float(np.sqrt(np.mean([r.accuracy_m ** 2 for r in rows])))
     anomaly.height_m = float(np.median([r.height_m for r in rows]))
     anomaly.length_m = float(np.median([r.length_m for r in rows]))
     by_trip: dict[str, float] = {}
@@ -168,11 +172,12 @@ def merge_trip_detections(
         best, best_d = None, math.inf
         for a in repository.candidates(session, box, s.type):
             d = geo.distance_m(s.lat, s.lon, a.lat, a.lon)
-            if d <= merge_radius_m(s.accuracy_m, a.accuracy_m, settings) and d < best_d:
+            if d <= merge_radius_m(s.accuracy_m, a.detection_accuracy_m, settings) and d < best_d:
                 best, best_d = a, d
         if best is None:
             best = Anomaly(type=s.type, lat=s.lat, lon=s.lon, accuracy_m=s.accuracy_m,
-                           height_m=s.height_m, length_m=s.length_m, confidence=s.confidence,
+                           detection_accuracy_m=s.accuracy_m, height_m=s.height_m,
+                           length_m=s.length_m, confidence=s.confidence,
                            observations=1, devices=1, first_seen=s.seen_at, last_seen=s.seen_at)
             session.add(best)
             session.flush()

@@ -127,6 +127,7 @@ def upgrade() -> None:
         sa.Column("lat", sa.Float(), nullable=False),
         sa.Column("lon", sa.Float(), nullable=False),
         sa.Column("accuracy_m", sa.Float(), nullable=False),
+        sa.Column("detection_accuracy_m", sa.Float(), nullable=False),
         sa.Column("height_m", sa.Float(), nullable=False),
         sa.Column("length_m", sa.Float(), nullable=False),
         sa.Column("confidence", sa.Float(), nullable=False),

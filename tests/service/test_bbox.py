@@ -20,7 +20,8 @@ NOW = datetime(2026, 1, 1, tzinfo=UTC)
 def _insert_grid(session, n_side: int, lon0=7.0, lat0=45.0, step=0.001) -> None:
     rows = [
         {"type": "pothole" if (i + j) % 3 == 0 else "speed_bump", "lat": lat0 + i * step,
-         "lon": lon0 + j * step, "accuracy_m": 3.0, "height_m": 0.05, "length_m": 0.8,
+         "lon": lon0 + j * step, "accuracy_m": 3.0, "detection_accuracy_m": 3.0,
+         "height_m": 0.05, "length_m": 0.8,
          "confidence": 0.9, "observations": 1 + (i * j) % 4, "devices": 1, "first_seen": NOW,
          "last_seen": NOW, "updated_at": NOW}
         for i in range(n_side) for j in range(n_side)
