@@ -96,16 +96,16 @@ class Table:
     def numbers(self, index: int, *, allow_missing: bool = False) -> np.ndarray:
         """Column ``index`` as floats; missing cells NaN when ``allow_missing``, else an error."""
         column = self.header[index]
-        rows = self._split_rows()
-        cells = [row[index] if index < len(row) else "" for row in rows]
-        if not self._decimal_comma:
-            try:
-                out = np.array(cells, dtype=float)
+        if not self._decimal_comma and self._rows is None:
+            try:  # numpy's C parser: fast and small; on any trouble the loop below says where
+                out = np.loadtxt(self._lines, delimiter=self._delimiter, usecols=[index],
+                                 dtype=float, comments=None, quotechar='"', ndmin=1)
             except ValueError:
-                pass  # an empty or a bad cell: the loop below finds it and says which
+                pass
             else:
-                if allow_missing or np.all(np.isfinite(out)):
+                if out.shape == (len(self._lines),) and (allow_missing or np.all(np.isfinite(out))):
                     return out
+        rows = self._split_rows()
         out = np.empty(len(rows))
         for r, row in enumerate(rows):
             cell = row[index].strip() if index < len(row) else ""
@@ -175,6 +175,14 @@ class RecordTable:
 
     def numbers(self, index: int, *, allow_missing: bool = False) -> np.ndarray:
         key = self.header[index]
+        values = [rec.get(key) for rec in self._records]
+        try:  # strings of numbers (the app's way) or numbers; on any trouble the loop says where
+            out = np.array(values, dtype=float)
+        except (TypeError, ValueError):
+            pass
+        else:
+            if out.shape == (len(values),) and (allow_missing or np.all(np.isfinite(out))):
+                return out
         out = np.empty(len(self._records))
         for r, rec in enumerate(self._records):
             value = rec.get(key)

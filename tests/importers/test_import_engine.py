@@ -121,13 +121,9 @@ def test_formats_with_the_same_information_give_the_same_anomalies(drives, name)
             _match(results[fmt].anomalies, first, centre_m=0.05, height_m=1e-3)
 
 
-@pytest.mark.parametrize("name", ["windscreen-mount", "cup-holder"])
+@pytest.mark.parametrize("name", list(DRIVES))
 def test_every_format_finds_the_clear_features_alike(drives, name):
-    """With or without a gravity sensor, the features over 2.5 cm agree within 1 m and 1 cm.
-
-    (The drive with the phone moved is left out while the engine gets it wrong:
-    see the expected failure below.)
-    """
+    """With or without a gravity sensor, the features over 2.5 cm agree within 1 m and 1 cm."""
     _, results = drives[name]
     clear = {f: [a for a in r.anomalies if abs(a.height_m) >= 0.025] for f, r in results.items()}
     reference = clear["pavetrace-json"]
