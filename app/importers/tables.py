@@ -98,8 +98,15 @@ class Table:
         column = self.header[index]
         if not self._decimal_comma and self._rows is None:
             try:  # numpy's C parser: fast and small; on any trouble the loop below says where
-                out = np.loadtxt(self._lines, delimiter=self._delimiter, usecols=[index],
-                                 dtype=float, comments=None, quotechar='"', ndmin=1)
+                out = np.loadtxt(
+                    self._lines,
+                    delimiter=self._delimiter,
+                    usecols=[index],
+                    dtype=float,
+                    comments=None,
+                    quotechar='"',
+                    ndmin=1,
+                )
             except ValueError:
                 pass
             else:

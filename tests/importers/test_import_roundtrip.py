@@ -227,3 +227,77 @@ def test_any_phone_orientation_gives_the_same_vertical_acceleration(quat, platfo
     np.testing.assert_allclose(v, noise_free, rtol=0, atol=1e-6)
     # and that is the drive's vertical acceleration, up to the sensor noise (0.02 per axis)
     assert np.std(v - vertical) < 0.03
+
+
+def _rezip(data: bytes, edit) -> bytes:
+    zf = zipfile.ZipFile(io.BytesIO(data))
+    files = {n: zf.read(n) for n in zf.namelist()}
+    edit(files)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as out:
+        for name, content in files.items():
+            out.writestr(name, content)
+    return buf.getvalue()
+
+
+def test_phyphox_pause_maps_each_part_to_its_own_start(drive):
+    """Experiment time stops during a pause; meta/time.csv gives each START's system time."""
+    rec, _, _ = drive
+    first = float(min(rec.accelerometer.t[0], rec.gps.t[0]))
+
+    def pause(files):
+        files["meta/time.csv"] = (
+            '"event","experiment time","system time","system time text"\n'
+            f'"START",0.0,{first!r},"x"\n"PAUSE",20.0,{first + 20.0!r},"x"\n'
+            f'"START",20.0,{first + 50.0!r},"x"\n"PAUSE",40.0,{first + 70.0!r},"x"\n'
+        ).encode()
+
+    got = load_upload(_rezip(export.phyphox_zip(rec), pause), content_type=ZIP)
+    t_rel = rec.accelerometer.t - first
+    expected = rec.accelerometer.t + np.where(t_rel > 20.0, 30.0, 0.0)
+    np.testing.assert_allclose(got.recording.accelerometer.t, expected, rtol=0, atol=1e-6)
+    gps_rel = rec.gps.t - first
+    np.testing.assert_allclose(
+        got.recording.gps.t, rec.gps.t + np.where(gps_rel > 20.0, 30.0, 0.0), rtol=0, atol=1e-6
+    )
+
+
+def test_sensorlogger_raw_accelerometer_in_g_when_nothing_else(drive):
+    """Only AccelerometerUncalibrated (iOS, in g, gravity included): converted and mirrored."""
+    rec, vertical, g_hat = drive
+
+    def only_raw(files):
+        lines = files.pop("Accelerometer.csv").decode().splitlines()
+        grav = files.pop("Gravity.csv").decode().splitlines()
+        assert lines[0] == grav[0] == "time,seconds_elapsed,z,y,x"
+        out = [lines[0]]
+        for a, g in zip(lines[1:], grav[1:], strict=True):
+            ca, cg = a.split(","), g.split(",")
+            out.append(
+                ",".join(
+                    ca[:2]
+                    + [repr(float(x) + float(y)) for x, y in zip(ca[2:], cg[2:], strict=True)]
+                )
+            )
+        files["AccelerometerUncalibrated.csv"] = ("\n".join(out) + "\n").encode()
+
+    data = _rezip(export.sensorlogger_zip(rec, platform="ios", in_g=True), only_raw)
+    got = load_upload(data, content_type=ZIP)
+    np.testing.assert_allclose(got.recording.accelerometer.xyz, rec.accelerometer.xyz, atol=1e-6)
+    assert got.recording.accelerometer.gravity is None
+    assert any("AccelerometerUncalibrated.csv was in g" in n for n in got.notes)
+
+
+def test_sensorlogger_accelerometer_that_includes_gravity(drive):
+    """An Accelerometer.csv whose magnitude is about 9.8 m/s^2 already includes gravity."""
+    rec, _, _ = drive
+
+    def total_as_accelerometer(files):
+        files["Accelerometer.csv"] = files.pop("TotalAcceleration.csv")
+        del files["Gravity.csv"]
+
+    got = load_upload(
+        _rezip(export.sensorlogger_zip(rec), total_as_accelerometer), content_type=ZIP
+    )
+    np.testing.assert_allclose(got.recording.accelerometer.xyz, rec.accelerometer.xyz, atol=1e-6)
+    assert any("here includes gravity" in n for n in got.notes)
