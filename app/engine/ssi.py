@@ -721,7 +721,7 @@ def identify_body_mode(
         raise ValueError(f"echo_delay_s must be a non-negative time, got {echo_delay_s}")
     k0 = 1 if echo_delay_s is None else int(np.ceil(echo_delay_s * fs_d)) + 1
     cov = window_covariances(
-        y_parts, k0 + 2 * s, max(int(round(window_s * fs_d)), 4 * (k0 + 2 * s)), fs_d
+        y_parts, k0 + 2 * s, max(int(round(window_s * fs_d)), 2 * (k0 + 2 * s)), fs_d
     )
     if cov.seconds < min_seconds:
         raise IdentificationError(

@@ -124,7 +124,7 @@ def test_iso8608_class_b_road_has_the_expected_iri():
     rng = np.random.default_rng(8608)
     dx = 0.1
     road = _iso8608_road(64e-6, 2000.0, dx, rng)
-    np.testing.assert_allclose(iri(road, dx), 0.543 * np.sqrt(64.0), rtol=0.1)
+    np.testing.assert_allclose(iri(road, dx), 0.543 * np.sqrt(64.0), rtol=0.04)
 
 
 def test_segments_cover_the_profile_and_average_to_the_whole():
