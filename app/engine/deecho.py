@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from app.engine.detect import baseline
+
 #: Range of wheelbases searched when none is given (m): small cars to vans.
 WHEELBASE_RANGE_M = (1.9, 4.2)
 
@@ -51,15 +53,12 @@ class EchoEstimate:
         return self.lag_m * self.ratio / (1.0 + self.ratio)
 
 
-def local_residual(profile: np.ndarray, spacing_m: float, window_m: float = 8.0) -> np.ndarray:
-    """The profile minus its moving median over ``window_m`` (NaN kept as 0)."""
-    p = np.where(np.isfinite(profile), profile, np.nan)
-    filled = np.where(np.isfinite(p), p, 0.0)
-    coarse = max(1, int(round(0.25 / spacing_m)))
-    size = max(3, int(round(window_m / (spacing_m * coarse))) | 1)
-    base = ndimage.median_filter(filled[::coarse], size=size, mode="nearest")
-    base = np.interp(np.arange(p.size), np.arange(0, p.size, coarse)[: base.size], base)
-    return np.where(np.isfinite(p), p - base, 0.0)
+def local_residual(profile: np.ndarray, spacing_m: float) -> np.ndarray:
+    """The profile minus its local baseline (:func:`app.engine.detect.baseline`); 0 in gaps."""
+    finite = np.isfinite(profile)
+    if not finite.any():
+        return np.zeros(profile.size)
+    return np.where(finite, profile - baseline(profile, spacing_m), 0.0)
 
 
 def _robust_sigma(x: np.ndarray) -> float:
@@ -81,7 +80,7 @@ def estimate_echo(
     spacing_m: float,
     *,
     wheelbase_m: float | None = None,
-    min_strength: float = 0.12,
+    min_strength: float = 0.1,
 ) -> EchoEstimate:
     """Find the rear axle's echo in a profile on a uniform distance grid.
 
@@ -113,27 +112,27 @@ def estimate_echo(
     if wheelbase_m is not None:
         lo = hi = wheelbase_m
     mask = _strong_mask(r, spacing_m, 4.0, 1.0)
-    w = np.where(mask, r, 0.0)
+    # the slope of the strong features: its autocorrelation is as narrow as their
+    # edges, so a 4 m hump's own width does not hide the echo's peak
+    w = np.gradient(np.where(mask, r, 0.0))
     if not np.any(w):
         return EchoEstimate(wheelbase_m or float("nan"), 0.0, wheelbase_m is None, 0.0, 0)
     n = w.size
     nfft = 1 << int(np.ceil(np.log2(2 * n)))
     spec = np.fft.rfft(w, nfft)
-    ac = np.fft.irfft(spec * np.conj(spec), nfft)[: n]
+    ac = np.fft.irfft(spec * np.conj(spec), nfft)[:n]
     ac /= ac[0]
-    i_lo = max(1, int(np.floor(lo / spacing_m)) - (1 if wheelbase_m is not None else 0))
-    i_hi = min(n - 2, int(np.ceil(hi / spacing_m)) + (1 if wheelbase_m is not None else 0))
-    if i_hi <= i_lo:
-        return EchoEstimate(wheelbase_m or float("nan"), 0.0, wheelbase_m is None, 0.0, 0)
     if wheelbase_m is None:
-        i = i_lo + int(np.argmax(ac[i_lo : i_hi + 1]))
-        # parabolic refinement of the peak
-        if 0 < i < n - 1:
-            y0, y1, y2 = ac[i - 1], ac[i], ac[i + 1]
-            den = y0 - 2 * y1 + y2
-            frac = 0.5 * (y0 - y2) / den if den < 0 else 0.0
-        else:
-            frac = 0.0
+        i_lo = max(2, int(np.floor(lo / spacing_m)))
+        i_hi = min(n - 2, int(np.ceil(hi / spacing_m)))
+        inner = np.arange(i_lo, i_hi + 1)
+        local = inner[(ac[inner] >= ac[inner - 1]) & (ac[inner] >= ac[inner + 1])]
+        if local.size == 0:
+            return EchoEstimate(float("nan"), 0.0, True, 0.0, 0)
+        i = int(local[np.argmax(ac[local])])
+        y0, y1, y2 = ac[i - 1], ac[i], ac[i + 1]
+        den = y0 - 2 * y1 + y2
+        frac = 0.5 * (y0 - y2) / den if den < 0 else 0.0
         lag_m = (i + float(np.clip(frac, -0.5, 0.5))) * spacing_m
         strength = float(ac[i])
     else:
@@ -167,7 +166,8 @@ def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, i
         qb = int(round(p - lag))
         if qb - tol >= 0:
             before = r[qb - tol : qb + tol + 1]
-            if np.max(np.abs(before)) > 0.5 * a[p] and np.sign(before[np.argmax(np.abs(before))]) == np.sign(r[p]):
+            strongest = before[np.argmax(np.abs(before))]
+            if abs(strongest) > 0.5 * a[p] and np.sign(strongest) == np.sign(r[p]):
                 continue
         if np.sign(p2) == np.sign(r[p]) and abs(p2) > 0.2 * a[p]:
             ratios.append(abs(p2) / a[p])

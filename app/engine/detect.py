@@ -63,7 +63,9 @@ def _coarse_filter(x: np.ndarray, step: int, size: int, fn) -> np.ndarray:
     return np.interp(np.arange(x.size), np.arange(0, x.size, step)[: coarse.size], coarse)
 
 
-def baseline(profile: np.ndarray, spacing_m: float, window_m: float = BASELINE_WINDOW_M) -> np.ndarray:
+def baseline(
+    profile: np.ndarray, spacing_m: float, window_m: float = BASELINE_WINDOW_M
+) -> np.ndarray:
     """Local baseline: moving median over ``window_m`` (on a 0.1 m sub-grid) smoothed over 2 m."""
     finite = np.isfinite(profile)
     x = profile.copy()

@@ -55,7 +55,9 @@ def pad_odd(x: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate((left, x, right))
 
 
-def forward_backward(x: np.ndarray, forward: np.ndarray, backward: np.ndarray, pad: int) -> np.ndarray:
+def forward_backward(
+    x: np.ndarray, forward: np.ndarray, backward: np.ndarray, pad: int
+) -> np.ndarray:
     """Run ``forward`` (sos) causally and ``backward`` (sos) in reverse over an
     odd-padded copy of ``x``, and cut the padding off."""
     n = min(pad, x.size - 1)
@@ -102,7 +104,8 @@ def double_integrate(
     acc = np.asarray(acc, dtype=float)
     if method == "highpass":
         integ = _sos([], butter2_poles(highpass_hz), 1.0, fs)
-        return forward_backward(acc, integ, highpass_sos(fs, highpass_hz), settle_samples(fs, highpass_hz))
+        back = highpass_sos(fs, highpass_hz)
+        return forward_backward(acc, integ, back, settle_samples(fs, highpass_hz))
     if method == "polynomial":
         t = np.arange(acc.size) / fs
         v = sint.cumulative_trapezoid(acc, t, initial=0.0)

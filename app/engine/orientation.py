@@ -90,9 +90,10 @@ def resample_uniform(t: np.ndarray, values: np.ndarray, fs: float) -> tuple[floa
 
 
 def _lowpass(x: np.ndarray, fs: float, cutoff_hz: float) -> np.ndarray:
-    sos = signal.butter(2, cutoff_hz, fs=fs, output="sos")
-    padlen = min(x.shape[0] - 1, int(3 * fs / cutoff_hz))
-    return signal.sosfiltfilt(sos, x, axis=0, padlen=padlen)
+    """Zero-phase second-order Butterworth low-pass with Gustafsson's initial
+    conditions, whose edges settle far faster than padding's at low cut-offs."""
+    b, a = signal.butter(2, cutoff_hz, fs=fs)
+    return signal.filtfilt(b, a, x, axis=0, method="gust")
 
 
 def vertical_acceleration(

@@ -190,7 +190,8 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
     speeds = [odo.at(s.t)["speed_mps"] for s in signals]
     if float(odo.distance_m[-1]) < 20.0:
         raise RecordingError(
-            f"The car moved only {odo.distance_m[-1]:.0f} m during the recording; at least 20 m are needed.",
+            f"The car moved only {odo.distance_m[-1]:.0f} m during the recording; "
+            "at least 20 m are needed.",
             "location",
         )
 
@@ -306,7 +307,9 @@ def _vehicle(
                              "prior" if wb is not None else None), diagram
 
 
-def _echo(profile: np.ndarray, usable: np.ndarray, cfg: EngineConfig, rec: Recording) -> EchoEstimate:
+def _echo(
+    profile: np.ndarray, usable: np.ndarray, cfg: EngineConfig, rec: Recording
+) -> EchoEstimate:
     masked = np.where(usable, profile, np.nan)
     return estimate_echo(masked, cfg.spacing_m, wheelbase_m=rec.vehicle.wheelbase_m)
 

@@ -158,12 +158,16 @@ def validate(rec: Recording) -> None:
             "accelerometer.gravity",
         )
     if t.size < 2:
-        raise RecordingError("The recording has fewer than two accelerometer samples.", "accelerometer.t")
+        raise RecordingError(
+            "The recording has fewer than two accelerometer samples.", "accelerometer.t"
+        )
     for name, a in (("accelerometer.t", t), ("accelerometer.xyz", xyz)):
         if not np.all(np.isfinite(a)):
             raise RecordingError(f"{name} holds NaN or infinite values.", name)
     if acc.gravity is not None and not np.all(np.isfinite(acc.gravity)):
-        raise RecordingError("accelerometer.gravity holds NaN or infinite values.", "accelerometer.gravity")
+        raise RecordingError(
+            "accelerometer.gravity holds NaN or infinite values.", "accelerometer.gravity"
+        )
     if np.any(np.diff(t) <= 0):
         i = int(np.argmax(np.diff(t) <= 0))
         raise RecordingError(
@@ -172,7 +176,8 @@ def validate(rec: Recording) -> None:
     duration = float(t[-1] - t[0])
     if duration < MIN_DURATION_S:
         raise RecordingError(
-            f"The recording is too short: {duration:.1f} s, at least {MIN_DURATION_S:.0f} s are needed.",
+            f"The recording is too short: {duration:.1f} s, "
+            f"at least {MIN_DURATION_S:.0f} s are needed.",
             "accelerometer.t",
         )
     if duration > MAX_DURATION_S:
@@ -216,4 +221,6 @@ def validate(rec: Recording) -> None:
             "The GPS has fewer than two fixes during the accelerometer recording.", "location"
         )
     if rec.vehicle.wheelbase_m is not None and not 1.0 <= rec.vehicle.wheelbase_m <= 8.0:
-        raise RecordingError("vehicle.wheelbase_m must lie between 1 and 8 m.", "vehicle.wheelbase_m")
+        raise RecordingError(
+            "vehicle.wheelbase_m must lie between 1 and 8 m.", "vehicle.wheelbase_m"
+        )

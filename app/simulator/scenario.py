@@ -104,7 +104,9 @@ class Score:
 
     def precision(self) -> float:
         """Share of detections that are a true feature (of any size)."""
-        return 1.0 - len(self.false_positives) / self.detections if self.detections else float("nan")
+        if not self.detections:
+            return float("nan")
+        return 1.0 - len(self.false_positives) / self.detections
 
     def errors(self, min_bump_m: float = 0.05, min_pothole_m: float = 0.03):
         """(height errors, length errors) in m of the found target features."""
