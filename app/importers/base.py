@@ -175,3 +175,23 @@ def gps_fixes(
     if dropped:
         notes.append(f"{dropped} repeated GPS fixes in {where} were left out.")
     return t, lat, lon, speed, accuracy, notes
+
+
+#: How far (s) the nearest gravity sample may be from an accelerometer sample.
+MAX_GRAVITY_GAP_S = 2.0
+
+
+def gravity_covers(t_acc: np.ndarray, t_grav: np.ndarray) -> np.ndarray:
+    """Which accelerometer samples have a gravity sample within :data:`MAX_GRAVITY_GAP_S`.
+
+    The apps start and stop their sensors one by one, and a sensor can pause;
+    interpolating gravity across minutes without a sample would invent it.
+    """
+    if t_grav.size == 0:
+        return np.zeros(t_acc.size, dtype=bool)
+    i = np.clip(np.searchsorted(t_grav, t_acc), 1, t_grav.size - 1) if t_grav.size > 1 else None
+    if i is None:
+        nearest = np.abs(t_acc - t_grav[0])
+    else:
+        nearest = np.minimum(np.abs(t_acc - t_grav[i - 1]), np.abs(t_acc - t_grav[i]))
+    return nearest <= MAX_GRAVITY_GAP_S

@@ -51,6 +51,7 @@ from app.importers.base import (
     build_recording,
     clean_series,
     gps_fixes,
+    gravity_covers,
     resample_onto,
 )
 from app.importers.tables import Table
@@ -259,6 +260,13 @@ def read_members(
     elif linear and grav_item is not None:
         t, lin, used, file = linear[0]
         gt, gxyz, gused, gfile = grav_item
+        covered = gravity_covers(t, gt)
+        if not covered.all():
+            notes.append(
+                f"{int((~covered).sum())} samples of {file} had no gravity sample within 2 s "
+                "and were left out."
+            )
+            t, lin = t[covered], lin[covered]
         xyz = lin + resample_onto(gt, gxyz, t)
         notes.append(
             f"Acceleration from {file} (gravity removed), columns {used}, plus gravity from "
@@ -278,7 +286,12 @@ def read_members(
             field="accelerometer",
         )
     grav_on_acc = None
-    if grav_item is not None:
+    if grav_item is not None and not gravity_covers(t, grav_item[0]).all():
+        notes.append(
+            f"The gravity in {grav_item[3]} does not cover the whole recording (no sample within "
+            "2 s somewhere); it was not used and the engine finds gravity itself."
+        )
+    elif grav_item is not None:
         gt, gxyz, gused, gfile = grav_item
         grav_on_acc = resample_onto(gt, gxyz, t)
         if with_g:

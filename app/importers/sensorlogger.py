@@ -55,6 +55,7 @@ from app.importers.base import (
     build_recording,
     clean_series,
     gps_fixes,
+    gravity_covers,
     resample_onto,
 )
 from app.importers.tables import RecordTable, Table
@@ -187,6 +188,13 @@ def assemble(
         if gravity_in_g:
             lin = lin * STANDARD_GRAVITY
             notes.append(f"{label} was taken to be in g as well and was converted to m/s^2.")
+        covered = gravity_covers(t, gravity_t)
+        if not covered.all():
+            notes.append(
+                f"{int((~covered).sum())} samples of {label} had no {tables['gravity'].name} "
+                "sample within 2 s and were left out."
+            )
+            t, lin = t[covered], lin[covered]
         xyz = lin * sign + resample_onto(gravity_t, gravity, t)
         notes.append(
             f"Acceleration from {label} (gravity removed) plus {tables['gravity'].name} "
@@ -223,9 +231,14 @@ def assemble(
         )
 
     grav_on_acc = None
-    if gravity is not None:
+    if gravity is not None and not gravity_covers(t, gravity_t).all():
+        notes.append(
+            f"{tables['gravity'].name} does not cover the whole recording (no sample within 2 s "
+            "somewhere); it was not used and the engine finds gravity itself."
+        )
+    elif gravity is not None:
         grav_on_acc = resample_onto(gravity_t, gravity, t)
-        if "totalacceleration" in tables:
+        if "totalacceleration" in tables or "accelerometeruncalibrated" in tables:
             notes.append(
                 f"{tables['gravity'].name} interpolated onto the accelerometer's times "
                 "gives the orientation."

@@ -301,3 +301,42 @@ def test_sensorlogger_accelerometer_that_includes_gravity(drive):
     )
     np.testing.assert_allclose(got.recording.accelerometer.xyz, rec.accelerometer.xyz, atol=1e-6)
     assert any("here includes gravity" in n for n in got.notes)
+
+
+def _keep_rows(files, name, keep):
+    lines = files[name].decode().splitlines()
+    rows = [line for line in lines[1:] if keep(int(line.split(",")[0]) / 1e9)]
+    files[name] = ("\n".join([lines[0], *rows]) + "\n").encode()
+
+
+def test_gravity_sensor_that_stops_early_is_not_stretched(drive):
+    rec, _, _ = drive
+    t0 = float(rec.accelerometer.t[0])
+    data = _rezip(
+        export.sensorlogger_zip(rec),
+        lambda f: _keep_rows(f, "Gravity.csv", lambda t: t < t0 + 25.0),
+    )
+    got = load_upload(data, content_type=ZIP)
+    assert got.recording.accelerometer.gravity is None  # the engine finds gravity itself
+    np.testing.assert_allclose(got.recording.accelerometer.xyz, rec.accelerometer.xyz, atol=1e-6)
+    assert any("does not cover the whole recording" in n for n in got.notes)
+
+
+def test_gravity_gap_drops_the_samples_it_cannot_complete(drive):
+    """iOS: the total is Accelerometer + Gravity, so samples without gravity are left out."""
+    rec, _, _ = drive
+    t0 = float(rec.accelerometer.t[0])
+    data = _rezip(
+        export.sensorlogger_zip(rec, platform="ios"),
+        lambda f: _keep_rows(f, "Gravity.csv", lambda t: not t0 + 30 < t < t0 + 35),
+    )
+    got = load_upload(data, content_type=ZIP)
+    t_rel = rec.accelerometer.t - t0
+    r = got.recording.accelerometer
+    # gravity within 2 s of the last sample before 30 s or the first after 35 s
+    assert not np.any((r.t - t0 > 32.01) & (r.t - t0 < 32.99))
+    assert 95 <= t_rel.size - r.t.size <= 105
+    idx = np.clip(np.searchsorted(rec.accelerometer.t, r.t - 1e-6), 0, t_rel.size - 1)
+    np.testing.assert_allclose(rec.accelerometer.t[idx], r.t, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(r.xyz, rec.accelerometer.xyz[idx], rtol=0, atol=1e-6)
+    assert any("had no Gravity.csv sample within 2 s" in n for n in got.notes)
