@@ -202,7 +202,7 @@ def load_upload(
     media = _media_type(content_type)
     is_zip = data[:4] in _ZIP_MAGIC
     head = data[:64].lstrip()
-    looks_json = head[:1] in (b"{", b"[") or head[:4] == b"\xef\xbb\xbf{"
+    looks_json = head.removeprefix(b"\xef\xbb\xbf").lstrip()[:1] in (b"{", b"[")
     if media in _JSON_TYPES:
         if is_zip:
             raise UploadError(
@@ -228,7 +228,7 @@ def load_upload(
         if looks_json:
             return _json(data, vehicle)
         raise UploadError(
-            "The upload is neither JSON nor a zip file; expected a pavetrace trip, or a Sensor "
+            f"The upload {what}is neither JSON nor a zip file; expected a pavetrace trip, or a Sensor "
             "Logger or phyphox export.",
             status_code=415,
             field="body",
