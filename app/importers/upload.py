@@ -228,8 +228,8 @@ def load_upload(
         if looks_json:
             return _json(data, vehicle)
         raise UploadError(
-            f"The upload {what}is neither JSON nor a zip file; expected a pavetrace trip, or a Sensor "
-            "Logger or phyphox export.",
+            f"The upload {what}is neither JSON nor a zip file; expected a pavetrace trip, "
+            "or a Sensor Logger or phyphox export.",
             status_code=415,
             field="body",
         )
