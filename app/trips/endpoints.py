@@ -47,11 +47,13 @@ async def upload_trip(
 ) -> JSONResponse:
     """Upload a trip: stored raw before the 202, processed in the background."""
     body = await request.body()
-    data = service.decode_transfer(body, request.headers.get("content-encoding"), settings)
+    encoding = request.headers.get("content-encoding")
+    data = service.decode_transfer(body, encoding, settings)
     upload = await run_in_threadpool(
         service.read_upload, data, content_type=request.headers.get("content-type"),
         filename=filename, client_trip_id=client_trip_id, vehicle_id=vehicle_id,
         wheelbase_m=wheelbase_m, received_at=time.time(),
+        gzip_body=body if data is not body else None,
     )
     trip, created = await run_in_threadpool(
         service.create_trip, session=session, device=device, upload=upload)

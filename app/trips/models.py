@@ -65,7 +65,8 @@ class Trip(Base):
 
 
 class TripUpload(Base):
-    """The upload exactly as received (after gzip transfer decoding), zlib-compressed."""
+    """The upload exactly as received, gzip-compressed (the received gzip body itself when
+    it came with ``Content-Encoding: gzip``); size and hash are of the decompressed bytes."""
 
     __tablename__ = "trip_uploads"
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import hashlib
 import json
 import logging
@@ -70,6 +71,8 @@ class Upload:
     decoded: Decoded
     #: Unix time of the upload (the start of recordings with relative times only).
     received_at: float
+    #: The body as it came, when it came gzip-compressed (stored as it is).
+    gzip_body: bytes | None = None
 
 
 def media_type(header: str | None) -> str:
@@ -95,6 +98,9 @@ def decode_transfer(body: bytes, content_encoding: str | None, settings: Setting
             f"The decompressed body is larger than the limit of {settings.max_body_bytes} bytes.")
     if not d.eof:
         raise InvalidInput("The gzip body is truncated.", field="Content-Encoding")
+    if d.unused_data:
+        raise InvalidInput("The body holds data after the end of its gzip stream.",
+                           field="Content-Encoding")
     return out
 
 
@@ -151,6 +157,7 @@ def _validation_error(exc: ValidationError) -> InvalidInput:
 def read_upload(
     data: bytes, *, content_type: str | None, filename: str | None, client_trip_id: str | None,
     vehicle_id: str | None, wheelbase_m: float | None, received_at: float,
+    gzip_body: bytes | None = None,
 ) -> Upload:
     """Check an upload completely (nothing half-valid is ever stored)."""
     if not data:
@@ -166,7 +173,7 @@ def read_upload(
         decoded = replace(decoded, recording=rec)
     return Upload(data=data, content_type=kind, filename=filename, client_trip_id=trip_key,
                   vehicle_id=vehicle, wheelbase_m=wheelbase, decoded=decoded,
-                  received_at=received_at)
+                  received_at=received_at, gzip_body=gzip_body)
 
 
 def create_trip(*, session: Session, device: Device, upload: Upload) -> tuple[Trip, bool]:
@@ -197,7 +204,7 @@ def create_trip(*, session: Session, device: Device, upload: Upload) -> tuple[Tr
             session.add(TripUpload(
                 trip_id=trip.id, content_type=upload.content_type, filename=upload.filename,
                 size_bytes=len(upload.data), sha256=hashlib.sha256(upload.data).hexdigest(),
-                data=zlib.compress(upload.data, 1),
+                data=upload.gzip_body or gzip.compress(upload.data, 1, mtime=0),
             ))
             session.flush()
     except IntegrityError:  # the same upload arrived twice at once
@@ -305,7 +312,7 @@ def load_recording(session: Session, trip: Trip) -> Recording:
     if upload is None:
         raise RecordingError("The trip's upload is missing.", "body")
     try:
-        decoded = decode_upload(zlib.decompress(upload.data), content_type=upload.content_type,
+        decoded = decode_upload(gzip.decompress(upload.data), content_type=upload.content_type,
                                 filename=upload.filename,
                                 received_at=as_utc(trip.uploaded_at).timestamp())
     except ServiceError as exc:

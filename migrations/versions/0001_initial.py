@@ -176,6 +176,9 @@ def upgrade() -> None:
             ),
         )
         op.create_index("ix_anomalies_geom", "anomalies", ["geom"], postgresql_using="gist")
+        # the blobs are compressed already: no second (pglz) compression in TOAST
+        op.execute("ALTER TABLE trip_uploads ALTER COLUMN data SET STORAGE EXTERNAL")
+        op.execute("ALTER TABLE trip_profiles ALTER COLUMN data SET STORAGE EXTERNAL")
     elif dialect == "sqlite":
         op.execute(
             "CREATE VIRTUAL TABLE anomalies_rtree USING rtree(id, min_lon, max_lon, min_lat, max_lat)"

@@ -216,3 +216,32 @@ def test_the_profile_is_the_owners(crowd):
     other = phones[(d.car + 1) % N_CARS]
     assert client.get(f"/v1/trips/{trip['trip_id']}/profile",
                       headers=other.headers).status_code == 404
+
+
+def test_a_trip_whose_job_was_lost_is_found_by_the_sweep(stack):
+    """The broker was down when the trip was committed: no job was ever sent. The sweep of
+    the worker (the embedded one, or the ``pavetrace worker`` process) finds it."""
+    import json as _json
+    from datetime import timedelta
+
+    from app.core.db import utcnow
+    from app.devices.models import Device
+    from app.importers.native import from_recording as _from_recording
+    from app.trips.service import create_trip, read_upload
+    from tests.service.builders import parked_recording
+
+    _, client = stack
+    phone = Phone(client, "lost job")
+    runtime = client.app.state.runtime
+    body = _json.dumps(_from_recording(parked_recording(seconds=12.0), client_trip_id="lost"))
+    upload = read_upload(body.encode(), content_type="application/json", filename=None,
+                         client_trip_id=None, vehicle_id=None, wheelbase_m=None,
+                         received_at=1.8e9)
+    with runtime.session_factory() as s:
+        trip, _ = create_trip(session=s, device=s.get(Device, phone.device_id), upload=upload)
+        trip.enqueued_at = utcnow() - timedelta(seconds=runtime.settings.stuck_after_s + 1)
+        s.commit()  # committed, and the job dropped: as if the broker had been down
+        trip_id = trip.id
+    done = phone.wait(trip_id, timeout=60)
+    assert done["status"] == "failed"
+    assert "moved only" in done["error"]

@@ -155,7 +155,7 @@ def test_gzip_is_accepted_and_checked(client, valid_body):
     raw = json.dumps({**valid_body, "client_trip_id": "gz"}).encode()
     r = _post(client, phone, gzip.compress(raw), **{"Content-Encoding": "gzip"})
     assert r.status_code == 202, r.text
-    for bad in (b"not gzip", gzip.compress(raw)[:-20]):
+    for bad in (b"not gzip", gzip.compress(raw)[:-20], gzip.compress(raw) + b"trailing"):
         r = _post(client, phone, bad, **{"Content-Encoding": "gzip"})
         assert r.status_code == 422, r.text
         assert "gzip" in r.json()["detail"]

@@ -90,10 +90,10 @@ def test_a_crash_puts_the_trip_back_and_gives_up_after_max_attempts(session, fac
     settings = Settings(database_url="sqlite://", max_attempts=2)
     d = device_factory()
     trip, _ = create_trip(session=session, device=d, upload=_upload(parked_recording()))
-    session.get(TripUpload, trip.id).data = b"not zlib at all"  # a damaged row
+    session.get(TripUpload, trip.id).data = b"not gzip at all"  # a damaged row
     session.commit()
     for _ in range(2):
-        with pytest.raises(Exception, match="incorrect header|invalid"):
+        with pytest.raises(Exception, match="gzip"):
             run_trip_job(session_factory=factory, settings=settings, trip_id=trip.id)
         session.refresh(trip)
         assert trip.status == "queued"  # a retry may claim it again

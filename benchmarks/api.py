@@ -1,0 +1,348 @@
+"""Benchmark of the web service: uploads per second, upload-to-done time, bounding-box latency.
+
+    python benchmarks/api.py                 # SQLite (embedded) and PostgreSQL + Redis
+    python benchmarks/api.py --backend sqlite --anomalies 100000
+
+For each backend it starts the real server (``python -m app.cli serve``) on a fresh
+database, and measures
+
+1. the time from upload to ``done`` of a one-minute trip, one at a time, with one
+   worker (the embedded thread, or one ``pavetrace worker`` process);
+2. uploads of one-minute trips accepted (202) per second with 1, 8 and 32 concurrent
+   clients (on PostgreSQL with no worker running, so that only the API is measured;
+   on SQLite the embedded worker keeps processing in the same process, as it would);
+3. the latency (median, 95th percentile) of ``GET /v1/anomalies?bbox=...`` for a city
+   block (200 m x 200 m) and a whole city (20 km x 20 km) over 10^6 anomalies inserted
+   directly into the database (uniform over 200 km x 200 km, about 25 per km^2).
+
+PostgreSQL and Redis are found at ``PAVETRACE_TEST_POSTGRES_URL`` and
+``PAVETRACE_TEST_REDIS_URL`` (as for the tests). Prints one table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from datetime import UTC, datetime
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from app.core.runtime import migrate  # noqa: E402
+from app.importers.native import from_recording  # noqa: E402
+
+PG_ADMIN_URL = os.environ.get(
+    "PAVETRACE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@localhost:5432/postgres")
+REDIS_URL = os.environ.get("PAVETRACE_TEST_REDIS_URL", "redis://localhost:6379/12")
+PORT = 8765
+CENTRE = (45.07, 7.68)  # lat, lon of the synthetic anomalies' region
+M_PER_DEG = 111_195.0
+
+
+def machine() -> str:
+    model = "unknown CPU"
+    try:
+        for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines():
+            if line.startswith("Model name:"):
+                model = line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}"
+
+
+def one_minute_trip():
+    """A simulated one-minute trip (100 Hz, GPS at 1 Hz) as the project's JSON."""
+    from app.simulator.halfcar import random_car
+    from app.simulator.road import make_road
+    from app.simulator.trip import simulate_trip
+
+    road = make_road(5, length_m=380.0, n_bumps=2, n_potholes=1, margin_m=100.0)
+    sim = simulate_trip(road, random_car(np.random.default_rng(5)), seed=5,
+                        cruise_speed_mps=8.0)
+    return sim.recording, from_recording(sim.recording, client_trip_id="@@ID@@",
+                                         vehicle_id="bench-car")
+
+
+class Server:
+    def __init__(self, env: dict, workers: int, log_path: Path) -> None:
+        self.log = open(log_path, "w")  # noqa: SIM115
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "serve", "--port", str(PORT), "--workers",
+             str(workers)], cwd=ROOT, env=env, stdout=self.log, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"http://127.0.0.1:{PORT}/healthz", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                time.sleep(0.3)
+        raise RuntimeError(f"the server did not start; see {log_path}")
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(30)
+        self.log.close()
+
+
+class Worker:
+    def __init__(self, env: dict, log_path: Path) -> None:
+        self.log = open(log_path, "w")  # noqa: SIM115
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "worker", "--concurrency", "1"], cwd=ROOT, env=env,
+            stdout=self.log, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 60
+        while "ready." not in log_path.read_text():
+            if time.monotonic() > deadline or self.proc.poll() is not None:
+                raise RuntimeError(f"the worker did not start; see {log_path}")
+            time.sleep(0.3)
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(60)
+        self.log.close()
+
+
+def register(client: httpx.Client) -> dict:
+    token = client.post("/v1/devices", json={"label": "bench"}).json()["token"]
+    return {"Authorization": f"Bearer {token}", "Content-Type": "application/json",
+            "Content-Encoding": "gzip"}
+
+
+def bodies(template: str, prefix: str, n: int) -> list[bytes]:
+    return [gzip.compress(template.replace("@@ID@@", f"{prefix}-{i}").encode(), 6)
+            for i in range(n)]
+
+
+def upload_to_done(base: str, template: str, n: int) -> list[float]:
+    out = []
+    with httpx.Client(base_url=base, timeout=120) as c:
+        headers = register(c)
+        auth = {"Authorization": headers["Authorization"]}
+        for body in bodies(template, "latency", n):
+            t0 = time.perf_counter()
+            r = c.post("/v1/trips", content=body, headers=headers)
+            assert r.status_code == 202, r.text
+            trip_id = r.json()["trip_id"]
+            while True:
+                status = c.get(f"/v1/trips/{trip_id}", headers=auth).json()["status"]
+                if status in ("done", "failed"):
+                    break
+                time.sleep(0.02)
+            assert status == "done", status
+            out.append(time.perf_counter() - t0)
+    return out
+
+
+def upload_rate(base: str, template: str, clients: int, per_client: int) -> float:
+    work = [bodies(template, f"c{clients}-{k}", per_client) for k in range(clients)]
+    heads = []
+    with httpx.Client(base_url=base, timeout=120) as c:
+        heads = [register(c) for _ in range(clients)]
+    barrier = threading.Barrier(clients + 1)
+    errors = []
+
+    def run(k: int) -> None:
+        with httpx.Client(base_url=base, timeout=120) as c:
+            barrier.wait()
+            for body in work[k]:
+                r = c.post("/v1/trips", content=body, headers=heads[k])
+                if r.status_code != 202:
+                    errors.append(r.status_code)
+
+    with ThreadPoolExecutor(clients) as pool:
+        futures = [pool.submit(run, k) for k in range(clients)]
+        barrier.wait()
+        t0 = time.perf_counter()
+        for f in futures:
+            f.result()
+        elapsed = time.perf_counter() - t0
+    if errors:
+        raise RuntimeError(f"{len(errors)} uploads failed: {sorted(set(errors))}")
+    return clients * per_client / elapsed
+
+
+def insert_anomalies(url: str, n: int, seed: int = 1) -> None:
+    """Insert ``n`` anomalies uniformly over 200 km x 200 km around CENTRE, directly."""
+    from sqlalchemy import insert
+
+    from app.anomalies.models import Anomaly
+    from app.core.db import make_engine
+
+    rng = np.random.default_rng(seed)
+    half = 100_000.0
+    lat = CENTRE[0] + rng.uniform(-half, half, n) / M_PER_DEG
+    lon = CENTRE[1] + rng.uniform(-half, half, n) / (M_PER_DEG * np.cos(np.radians(CENTRE[0])))
+    kind = np.where(rng.random(n) < 0.5, "speed_bump", "pothole")
+    height = np.where(kind == "speed_bump", 1, -1) * rng.uniform(0.02, 0.1, n)
+    obs = rng.integers(1, 20, n)
+    now = datetime.now(UTC)
+    engine = make_engine(url)
+    if url.startswith("postgresql"):
+        cols = ("type", "lat", "lon", "accuracy_m", "detection_accuracy_m", "height_m",
+                "length_m", "confidence", "observations", "devices", "first_seen", "last_seen",
+                "updated_at")
+        raw = engine.raw_connection()
+        try:
+            cur = raw.cursor()
+            with cur.copy(f"COPY anomalies ({', '.join(cols)}) FROM STDIN") as copy:
+                for i in range(n):
+                    copy.write_row((kind[i], float(lat[i]), float(lon[i]), 3.0, 5.0,
+                                    float(height[i]), 0.8, 0.9, int(obs[i]),
+                                    max(1, int(obs[i]) // 2), now, now, now))
+            cur.execute("ANALYZE anomalies")
+            raw.commit()
+        finally:
+            raw.close()
+    else:
+        with engine.begin() as conn:
+            step = 50_000
+            for i0 in range(0, n, step):
+                conn.execute(insert(Anomaly), [
+                    {"type": str(kind[i]), "lat": float(lat[i]), "lon": float(lon[i]),
+                     "accuracy_m": 3.0, "detection_accuracy_m": 5.0, "height_m": float(height[i]),
+                     "length_m": 0.8, "confidence": 0.9, "observations": int(obs[i]),
+                     "devices": max(1, int(obs[i]) // 2), "first_seen": now, "last_seen": now,
+                     "updated_at": now}
+                    for i in range(i0, min(n, i0 + step))])
+            conn.exec_driver_sql("ANALYZE")
+    engine.dispose()
+
+
+def bbox_latency(base: str, size_m: float, n: int, seed: int = 2) -> tuple[float, float, float]:
+    rng = np.random.default_rng(seed)
+    coslat = np.cos(np.radians(CENTRE[0]))
+    times, matched = [], []
+    with httpx.Client(base_url=base, timeout=60) as c:
+        for _ in range(n):
+            # anywhere inside the populated region
+            dn, de = rng.uniform(-90_000 + size_m / 2, 90_000 - size_m / 2, 2)
+            lat = CENTRE[0] + dn / M_PER_DEG
+            lon = CENTRE[1] + de / (M_PER_DEG * coslat)
+            h_lat = size_m / 2 / M_PER_DEG
+            h_lon = size_m / 2 / (M_PER_DEG * coslat)
+            bbox = f"{lon - h_lon:.6f},{lat - h_lat:.6f},{lon + h_lon:.6f},{lat + h_lat:.6f}"
+            t0 = time.perf_counter()
+            r = c.get("/v1/anomalies", params={"bbox": bbox})
+            times.append(time.perf_counter() - t0)
+            assert r.status_code == 200, r.text
+            matched.append(r.json()["numberMatched"])
+    ms = np.array(times) * 1000
+    return float(np.median(ms)), float(np.percentile(ms, 95)), float(np.mean(matched))
+
+
+def fresh_postgres(name: str) -> str:
+    from sqlalchemy import create_engine, text
+    from sqlalchemy.engine import make_url
+
+    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        conn.execute(text(f'CREATE DATABASE "{name}"'))
+    admin.dispose()
+    return make_url(PG_ADMIN_URL).set(database=name).render_as_string(hide_password=False)
+
+
+def drop_postgres(name: str) -> None:
+    from sqlalchemy import create_engine, text
+
+    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+    admin.dispose()
+
+
+def run_backend(kind: str, args, template: str, tmp: Path) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    if kind == "sqlite":
+        url = f"sqlite:///{tmp / 'bench.sqlite3'}"
+        env.update(PAVETRACE_DATABASE_URL=url)
+        env.pop("PAVETRACE_BROKER_URL", None)
+        api_workers = 1
+    else:
+        import redis
+
+        redis.Redis.from_url(REDIS_URL).flushdb()
+        url = fresh_postgres("pavetrace_bench")
+        env.update(PAVETRACE_DATABASE_URL=url, PAVETRACE_BROKER_URL=REDIS_URL)
+        api_workers = 2
+    migrate(url=url)
+    base = f"http://127.0.0.1:{PORT}"
+    out: dict = {"backend": kind, "api_processes": api_workers}
+    server = Server(env, api_workers, tmp / f"{kind}-server.log")
+    try:
+        worker = Worker(env, tmp / f"{kind}-worker.log") if kind == "postgres" else None
+        try:
+            upload_to_done(base, template, 2)  # warm up (imports, caches)
+            lat = upload_to_done(base, template, args.latency_trips)
+        finally:
+            if worker:
+                worker.stop()
+        out["done_median_s"], out["done_p95_s"] = np.median(lat), np.percentile(lat, 95)
+        for clients in (1, 8, 32):
+            per_client = max(4, args.uploads // clients)
+            out[f"rate_{clients}"] = upload_rate(base, template, clients, per_client)
+        t0 = time.perf_counter()
+        insert_anomalies(url, args.anomalies)
+        out["insert_s"] = time.perf_counter() - t0
+        for name, size in (("block", 200.0), ("city", 20_000.0)):
+            bbox_latency(base, size, 5)  # warm up
+            out[name] = bbox_latency(base, size, args.queries)
+    finally:
+        server.stop()
+        if kind == "postgres":
+            drop_postgres("pavetrace_bench")
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--backend", choices=["sqlite", "postgres", "both"], default="both")
+    p.add_argument("--anomalies", type=int, default=1_000_000)
+    p.add_argument("--uploads", type=int, default=320, help="uploads per concurrency level")
+    p.add_argument("--latency-trips", type=int, default=10)
+    p.add_argument("--queries", type=int, default=200)
+    args = p.parse_args()
+    rec, body = one_minute_trip()
+    template = json.dumps(body)
+    size = len(gzip.compress(template.encode(), 6))
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for kind in (["sqlite", "postgres"] if args.backend == "both" else [args.backend]):
+            print(f"running {kind} ...", file=sys.stderr, flush=True)
+            rows.append(run_backend(kind, args, template, Path(tmp)))
+    print(f"\nMachine: {machine()}")
+    print(f"Trip: {rec.duration_s:.0f} s at 100 Hz, {len(template) / 1e3:.0f} kB of JSON, "
+          f"{size / 1e3:.0f} kB gzipped; {args.anomalies:,} anomalies over 200 km x 200 km\n")
+    names = {"sqlite": "SQLite, embedded worker", "postgres": "PostgreSQL+PostGIS, Redis"}
+    head = ("| backend | API processes | uploads/s, 1 client | 8 clients | 32 clients "
+            "| upload to done (median / p95) | bbox block: median / p95 (matched) "
+            "| bbox city: median / p95 (matched) |")
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    for r in rows:
+        b, c = r["block"], r["city"]
+        print(f"| {names[r['backend']]} | {r['api_processes']} | {r['rate_1']:.0f} "
+              f"| {r['rate_8']:.0f} | {r['rate_32']:.0f} "
+              f"| {r['done_median_s']:.2f} s / {r['done_p95_s']:.2f} s "
+              f"| {b[0]:.1f} ms / {b[1]:.1f} ms ({b[2]:.0f}) "
+              f"| {c[0]:.1f} ms / {c[1]:.1f} ms ({c[2]:.0f}) |")
+    inserted = ", ".join(f"{r['insert_s']:.0f} s" for r in rows)
+    print("\n(bbox: the first page of 100 features and numberMatched, over HTTP, one client; "
+          f"the anomalies were inserted in {inserted})")
+
+
+if __name__ == "__main__":
+    main()
