@@ -71,6 +71,9 @@ MIN_SIGNIFICANCE = 4.0
 #: about chi-squared with 3 degrees of freedom on noise alone, so 30 is far out
 #: in its tail (p < 1e-5).
 MIN_LIKELIHOOD_RATIO = 30.0
+#: Longest rear-axle echo delay (s) of a window that identification keeps when
+#: the delays are given (2.7 m of wheelbase at 1.8 m/s).
+MAX_ECHO_DELAY_S = 1.5
 #: Least ordinary driving that identification accepts (s).
 MIN_IDENTIFICATION_S = 20.0
 #: Most blocks of windows over which the spread is estimated.
@@ -138,7 +141,9 @@ class Covariances:
     number of products in it, so that the covariance of any set of windows is the
     ratio of their summed sums and counts. ``power[w]`` is the window's raw
     periodogram ``|Y_w(f)|^2`` at the frequencies ``freqs`` (Hz), all windows
-    sharing one FFT length.
+    sharing one FFT length. ``label[w]`` is the median over the window of an
+    optional per-sample value given with the stretches (the rear axle's echo
+    delay), NaN without one.
     """
 
     sums: np.ndarray
@@ -146,6 +151,7 @@ class Covariances:
     power: np.ndarray
     freqs: np.ndarray
     fs: float
+    label: np.ndarray | None = None
 
     @property
     def windows(self) -> int:
@@ -202,7 +208,11 @@ def decimate_fir(x: np.ndarray, fs: float, target_fs: float = DEFAULT_DECIMATED_
 
 
 def window_covariances(
-    stretches: Sequence[np.ndarray], max_lag: int, window: int, fs: float
+    stretches: Sequence[np.ndarray],
+    max_lag: int,
+    window: int,
+    fs: float,
+    labels: Sequence[np.ndarray] | None = None,
 ) -> Covariances:
     """Covariance sums of ``y`` at lags ``0 .. max_lag`` in windows of ``window`` samples.
 
@@ -223,6 +233,8 @@ def window_covariances(
         Nominal window length (samples).
     fs : float
         Sample rate (Hz), kept with the result.
+    labels : sequence of (n_i,) ndarray, optional
+        A per-sample value for each stretch; each window keeps its median.
 
     Returns
     -------
@@ -233,11 +245,17 @@ def window_covariances(
     Peeters and De Roeck (1999), eq. 9 (the output covariance estimate).
     """
     pieces: list[np.ndarray] = []
-    for y in stretches:
+    label: list[float] = []
+    for i, y in enumerate(stretches):
         y = np.asarray(y, dtype=float)
         if y.size < 4 * max_lag:
             continue
-        pieces.extend(np.array_split(y - np.mean(y), max(1, int(round(y.size / window)))))
+        parts = max(1, int(round(y.size / window)))
+        pieces.extend(np.array_split(y - np.mean(y), parts))
+        if labels is not None:
+            label.extend(float(np.median(v)) for v in np.array_split(labels[i], parts))
+        else:
+            label.extend([float("nan")] * parts)
     longest = max((p.size for p in pieces), default=window)
     nfft = 1 << int(np.ceil(np.log2(longest + max_lag + 1)))
     freqs = np.fft.rfftfreq(nfft, 1.0 / fs)
@@ -253,7 +271,7 @@ def window_covariances(
         power[i] = spec.real**2 + spec.imag**2
         sums[i] = np.fft.irfft(power[i], nfft)[: max_lag + 1]
         counts[i] = w.size - lags
-    return Covariances(sums, counts, power, freqs, float(fs))
+    return Covariances(sums, counts, power, freqs, float(fs), np.array(label))
 
 
 def pool(cov: Covariances, windows: np.ndarray | slice | None = None) -> np.ndarray:
@@ -502,7 +520,8 @@ def refine_sdof(
     *,
     band_hz: tuple[float, float],
     max_damping: float = MAX_BODY_DAMPING,
-    echo_delay_s: float | None = None,
+    echo_delay_s: float | np.ndarray | None = None,
+    echo_weights: np.ndarray | None = None,
 ) -> tuple[float, float, float]:
     """Maximum-likelihood (Whittle) fit of the equivalent SDOF car to a pooled periodogram.
 
@@ -525,11 +544,15 @@ def refine_sdof(
         Frequencies fitted (Hz).
     max_damping : float
         Upper bound of the damping ratio.
-    echo_delay_s : float, optional
-        Delay of the rear axle's input behind the front one (wheelbase / speed).
-        The model's input then is ``y(t) + r y(t - delay)``, its spectrum
-        multiplied by ``|1 + r exp(-j w delay)|^2`` with ``0 <= r <= 1.5`` fitted:
-        without it the comb of the two axles' inputs pulls the fitted mode away.
+    echo_delay_s : float or ndarray, optional
+        Delay of the rear axle's input behind the front one (wheelbase / speed),
+        or the delays of the pooled windows. The model's input then is
+        ``y(t) + r y(t - delay)``, its spectrum multiplied by
+        ``|1 + r exp(-j w delay)|^2`` (averaged over the windows' delays, weighted
+        by ``echo_weights``) with ``0 <= r <= 1.5`` fitted: without it the comb
+        of the two axles' inputs pulls the fitted mode away.
+    echo_weights : ndarray, optional
+        Weights of the delays (the windows' sample counts).
 
     Returns
     -------
@@ -553,7 +576,11 @@ def refine_sdof(
     scale = float(np.mean(p))
     p = p / scale
 
-    cos_wt = None if echo_delay_s is None else np.cos(2 * np.pi * f * echo_delay_s)
+    cos_wt = None
+    if echo_delay_s is not None:
+        delays = np.atleast_1d(np.asarray(echo_delay_s, dtype=float))
+        weights = np.ones(delays.size) if echo_weights is None else np.asarray(echo_weights)
+        cos_wt = np.cos(2 * np.pi * f[:, None] * delays[None, :]) @ (weights / weights.sum())
 
     def nll(theta: np.ndarray) -> float:
         fn, zeta = np.exp(theta[0]), np.exp(theta[1])
@@ -568,7 +595,7 @@ def refine_sdof(
         spec = np.exp(theta[2]) * shape + np.exp(theta[3])
         return float(np.sum(np.log(spec) + p / spec))
 
-    best = None
+    thetas = []
     for fn0, z0 in starts:
         fn0 = float(np.clip(fn0, lo_f * 1.01, hi_f * 0.99))
         z0 = float(np.clip(z0, 0.05, 0.9 * max_damping))
@@ -576,13 +603,19 @@ def refine_sdof(
         shape = sdof_acceleration_psd(f, fn0, z0)
         coef, *_ = np.linalg.lstsq(np.column_stack([shape, np.ones_like(shape)]), p, rcond=None)
         theta0 = np.log([fn0, z0, max(coef[0], 1e-6), max(coef[1], 1e-3)])
-        if cos_wt is not None:
-            theta0 = np.append(theta0, 0.8)
+        if cos_wt is None:
+            thetas.append(theta0)
+        else:
+            thetas.extend(np.append(theta0, r0) for r0 in (0.1, 0.9))
+    # Only the two most likely starts are searched from (a grid is screened).
+    thetas.sort(key=nll)
+    best = None
+    for theta0 in thetas[:2]:
         res = minimize(
             nll,
             theta0,
             method="Nelder-Mead",
-            options={"xatol": 1e-4, "fatol": 1e-7, "maxiter": 2000},
+            options={"xatol": 1e-4, "fatol": 1e-7, "maxiter": 1500},
         )
         if best is None or res.fun < best.fun:
             best = res
@@ -607,7 +640,7 @@ def identify_body_mode(
     damping_tol: float = DAMPING_TOLERANCE,
     min_significance: float = MIN_SIGNIFICANCE,
     refine: bool = True,
-    echo_delay_s: float | None = None,
+    echo_delay_s: float | np.ndarray | None = None,
     max_blocks: int = MAX_SPREAD_BLOCKS,
 ) -> ModalEstimate:
     """Identify the car body's natural frequency and damping from ordinary driving.
@@ -662,12 +695,15 @@ def identify_body_mode(
         Least ``amplitude sqrt(N)`` of the SSI-Cov body mode.
     refine : bool
         Refine by the maximum-likelihood SDOF fit (and fall back on it).
-    echo_delay_s : float, optional
-        Typical delay of the rear axle's input behind the front one,
-        wheelbase / speed (s), when known. The Hankel matrix then starts after
-        it and the fit models the two axles' comb (:func:`refine_sdof`); on a
-        half car at constant speed this takes the identified mode from 30 %
-        above the bounce frequency to within about 5 to 12 %.
+    echo_delay_s : float or (n,) ndarray, optional
+        Delay of the rear axle's input behind the front one, wheelbase / speed
+        (s), when known: one value, or one per sample of ``acc`` (each window
+        takes its median). The Hankel matrix then starts after the longest
+        window delay (windows delayed by more than ``MAX_ECHO_DELAY_S`` are left
+        out: by then the body mode has decayed) and the fit models the two
+        axles' comb (:func:`refine_sdof`). On a half car this takes the
+        identified mode from up to 30 % off the bounce frequency to within
+        about 5 %.
     max_blocks : int
         Most blocks of windows for the spread.
 
@@ -710,19 +746,40 @@ def identify_body_mode(
         raise ValueError(f"band_hz must be an increasing pair of positive frequencies: {band_hz}")
     ranges = _ordinary_ranges(segments, x)
 
-    y_parts = []
-    fs_d = float(fs) / max(1, int(np.floor(fs / decimated_rate_hz + 1e-9)))
+    delay = None
+    if echo_delay_s is not None:
+        delay = np.broadcast_to(np.asarray(echo_delay_s, dtype=float), x.shape)
+        if not np.all(np.isfinite(delay) & (delay >= 0)):
+            raise ValueError("echo_delay_s must be non-negative times, one or one per sample")
+    q = max(1, int(np.floor(fs / decimated_rate_hz + 1e-9)))
+    y_parts, d_parts = [], []
+    fs_d = float(fs) / q
     for lo, hi in ranges:
         y, fs_d, edge = decimate_fir(x[lo:hi], fs, decimated_rate_hz)
         if y.size > 2 * edge:
             y_parts.append(y[edge : y.size - edge])
+            if delay is not None:
+                d_parts.append(delay[lo:hi:q][edge : y.size - edge])
     s = max(int(np.ceil(lag_span_s * fs_d)), max_order + 1)
-    if echo_delay_s is not None and not (np.isfinite(echo_delay_s) and echo_delay_s >= 0):
-        raise ValueError(f"echo_delay_s must be a non-negative time, got {echo_delay_s}")
-    k0 = 1 if echo_delay_s is None else int(np.ceil(echo_delay_s * fs_d)) + 1
+    k0 = 1
+    if delay is not None:
+        k0 = int(np.ceil(min(float(np.max(delay)), MAX_ECHO_DELAY_S) * fs_d)) + 1
     cov = window_covariances(
-        y_parts, k0 + 2 * s, max(int(round(window_s * fs_d)), 2 * (k0 + 2 * s)), fs_d
+        y_parts,
+        k0 + 2 * s,
+        max(int(round(window_s * fs_d)), 2 * (k0 + 2 * s)),
+        fs_d,
+        labels=d_parts if delay is not None else None,
     )
+    if delay is not None and cov.label is not None and cov.windows:
+        keep = cov.label <= MAX_ECHO_DELAY_S
+        cov = replace(
+            cov,
+            sums=cov.sums[keep],
+            counts=cov.counts[keep],
+            power=cov.power[keep],
+            label=cov.label[keep],
+        )
     if cov.seconds < min_seconds:
         raise IdentificationError(
             f"only {cov.seconds:.1f} s of ordinary driving; identification needs "
@@ -760,7 +817,8 @@ def identify_body_mode(
             starts,
             band_hz=fit_band,
             max_damping=max_damping,
-            echo_delay_s=echo_delay_s,
+            echo_delay_s=None if delay is None else cov.label[windows],
+            echo_weights=cov.counts[windows, 0],
         )
         # Each pooled ordinate averages counts / nfft independent periodogram values.
         ratio = 2.0 * gain * counts / nfft
@@ -777,8 +835,8 @@ def identify_body_mode(
             starts = [(chosen.frequency_hz, chosen.damping_ratio), (chosen.frequency_hz, 0.35)]
             method = "ssi-cov+ml"
         else:
-            grid = np.geomspace(band_hz[0] * 1.2, band_hz[1] / 1.2, 6)
-            starts = [(g, z) for g in grid for z in (0.2, 0.45)]
+            grid = np.geomspace(band_hz[0] * 1.2, band_hz[1] / 1.2, 10)
+            starts = [(g, z) for g in grid for z in (0.15, 0.3, 0.5)]
             method = "ml"
         estimate = fit(every, starts)
     elif chosen is not None:

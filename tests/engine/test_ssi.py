@@ -228,3 +228,55 @@ def test_non_finite_samples_are_left_out():
     est = identify_body_mode(holed, FS)
     assert np.isfinite(est.frequency_hz)
     assert rel_err(est.frequency_hz, 1.3) < 0.08
+
+
+# -- the project's half car ---------------------------------------------------
+
+
+def _half_car_trip(seed):
+    """A simulated trip (random car, ISO 8608 road, bumps, potholes, a driver who
+    slows for them) and its ordinary driving: moving faster than 2 m/s and more
+    than 3 s from any feature under either axle."""
+    from app.simulator.scenario import simulated_trip
+
+    trip = simulated_trip(
+        seed=seed,
+        road_seed=seed,
+        length_m=900.0,
+        road_class="BC"[seed % 2],
+        cruise_speed_mps=(3.0, 5.0, 7.0, 8.0)[seed % 4],
+        n_bumps=3,
+        n_potholes=3,
+    )
+    truth = trip.truth
+    rng = np.random.default_rng(seed)
+    acc = truth.vertical_acceleration_mps2 + rng.normal(0.0, NOISE, truth.t_s.size)
+    fs = (truth.t_s.size - 1) / (truth.t_s[-1] - truth.t_s[0])
+    ordinary = truth.speed_mps > 2.0
+    for f in truth.features:
+        ordinary &= (truth.t_s < f.t_front_s - 3.0) | (truth.t_s > f.t_rear_centre_s + 3.0)
+    return acc, fs, ordinary, truth
+
+
+def test_half_car_trips_give_the_bounce_mode_when_the_axle_echo_is_known():
+    # On the project's half car the phone sees bounce and pitch (close together)
+    # excited by both axles, the rear one a wheelbase later: the two inputs' comb
+    # pulls a plain SDOF fit away. Given the delays (wheelbase / speed), the
+    # identified mode lands within the half-car targets (10 % and 30 % of the
+    # bounce mode) on most trips of one to two minutes of ordinary driving.
+    from app.simulator.halfcar import body_mode
+
+    both = 0
+    f_err, z_err = [], []
+    for seed in range(11, 17):
+        acc, fs, ordinary, truth = _half_car_trip(seed)
+        delay = truth.wheelbase_m / np.maximum(truth.speed_mps, 0.5)
+        est = identify_body_mode(acc, fs, segments=ordinary, echo_delay_s=delay)
+        bounce = body_mode(truth.car)
+        f_err.append(rel_err(est.frequency_hz, bounce.frequency_hz))
+        z_err.append(rel_err(est.damping_ratio, bounce.damping_ratio))
+        both += f_err[-1] < 0.10 and z_err[-1] < 0.30
+    assert np.median(f_err) < 0.10
+    assert np.median(z_err) < 0.30
+    assert both >= 4
+    assert max(f_err) < 0.2
