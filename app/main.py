@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 from contextlib import asynccontextmanager
 
@@ -35,6 +36,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         runtime = Runtime.create(settings)
         app.state.runtime = runtime
         runtime.start()
+        # the modules and objects loaded so far live as long as the process: keep them out of
+        # the collector's scans, which every upload's large lists of floats would trigger
+        gc.collect()
+        gc.freeze()
         try:
             yield
         finally:
