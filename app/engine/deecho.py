@@ -28,6 +28,10 @@ from scipy import ndimage
 
 from app.engine.detect import baseline
 
+#: Wiener regularisation of the echo's inverse, relative to the smallest
+#: |H|^2 = ((1 - r) / (1 + r))^2 of the kernel: the inverse is exact but for a
+#: tenth at the kernel's notches, and capped at 0.02 for r near 1.
+REGULARISATION = 0.1
 #: Range of wheelbases searched when none is given (m): small cars to vans.
 WHEELBASE_RANGE_M = (1.9, 4.2)
 
@@ -81,6 +85,7 @@ def estimate_echo(
     *,
     wheelbase_m: float | None = None,
     min_strength: float = 0.1,
+    refine: bool = True,
 ) -> EchoEstimate:
     """Find the rear axle's echo in a profile on a uniform distance grid.
 
@@ -95,6 +100,9 @@ def estimate_echo(
     min_strength : float
         Below this normalised autocorrelation the profile is taken to have no
         echo (a quarter car, or no strong feature): ratio 0.
+    refine : bool
+        Search lag and ratio near the first estimate for the least echo left
+        behind the strongest features (see :func:`_refine`).
 
     Examples
     --------
@@ -140,12 +148,58 @@ def estimate_echo(
         strength = float(np.interp(wheelbase_m / spacing_m, np.arange(n), ac))
     if strength < min_strength:
         return EchoEstimate(lag_m, 0.0, wheelbase_m is None, strength, 0)
-    ratio, pairs = _peak_ratio(r, spacing_m, lag_m)
-    return EchoEstimate(lag_m, ratio, wheelbase_m is None, strength, pairs)
+    ratio, fronts = _peak_ratio(r, spacing_m, lag_m)
+    if ratio > 0 and refine:
+        lag_m, ratio = _refine(r, spacing_m, lag_m, ratio, fronts,
+                               search_m=0.3 if wheelbase_m is None else 0.0)
+    return EchoEstimate(lag_m, ratio, wheelbase_m is None, strength, len(fronts))
 
 
-def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, int]:
-    """Median of Peak2/Peak1 over strong features whose echo sits one lag later."""
+def _refine(r: np.ndarray, spacing_m: float, lag_m: float, ratio: float, fronts: list[int],
+            search_m: float) -> tuple[float, float]:
+    """The lag and ratio that leave the least echo behind the strongest features.
+
+    The rear axle's input reaches the phone through the body's pitch as well as
+    its bounce, so the echo that SMND leaves is not exactly one wheelbase
+    behind nor exactly Peak2/Peak1 high. Around each of the strongest features
+    (at most 20), both are searched (the lag within ``search_m``, the ratio
+    within -40 to +40 %) for the smallest energy left one lag behind the
+    feature (and, against over-correcting, two lags behind and one ahead)
+    relative to the feature's own. A wheelbase that was given is kept.
+    """
+    fronts = sorted(fronts, key=lambda p: -abs(r[p]))[:20]
+    before = int(round((lag_m + search_m + 1.0) / spacing_m))
+    after = int(round((2 * (lag_m + search_m) + 1.0) / spacing_m))
+    windows = np.array([r[p - before : p + after] for p in fronts
+                        if p - before >= 0 and p + after <= r.size])
+    if windows.size == 0:
+        return lag_m, ratio
+    nfft = 1 << int(np.ceil(np.log2(2 * windows.shape[1])))
+    spec = np.fft.rfft(windows, nfft, axis=1)
+    freq = np.fft.rfftfreq(nfft, d=spacing_m)
+    half = int(round(0.5 / spacing_m))
+    main = slice(before - half, before + half + 1)
+    best = (np.inf, lag_m, ratio)
+    for lag in lag_m + np.arange(-search_m, search_m + 1e-9, spacing_m):
+        k = int(round(lag / spacing_m))
+        # what is left one lag behind, what over-correcting puts two lags behind,
+        # and (for a rear echo stronger than the front) what lands one lag ahead
+        echo = np.r_[before + k - half : before + k + half + 1,
+                     before + 2 * k - half : before + 2 * k + half + 1,
+                     before - k - half : before - k + half + 1]
+        for rr in ratio * np.linspace(0.6, 1.4, 9):
+            h = (1.0 + rr * np.exp(-2j * np.pi * freq * lag)) / (1.0 + rr)
+            lam = wiener_regularisation(rr)
+            out = np.fft.irfft(spec * np.conj(h) / (np.abs(h) ** 2 + lam), nfft, axis=1)
+            cost = float(np.sum(out[:, echo] ** 2) / max(np.sum(out[:, main] ** 2), 1e-12))
+            if cost < best[0]:
+                best = (cost, float(lag), float(rr))
+    return best[1], best[2]
+
+
+def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, list[int]]:
+    """Median of Peak2/Peak1 over strong features whose echo sits one lag later,
+    and where those features are."""
     sigma = _robust_sigma(r)
     thr = max(5.0 * sigma, 0.01)
     a = np.abs(r)
@@ -154,7 +208,7 @@ def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, i
     peaks = np.flatnonzero(is_peak)
     lag = lag_m / spacing_m
     tol = max(2, int(round(0.25 / spacing_m)))
-    ratios = []
+    ratios, fronts = [], []
     for p in peaks:
         q = int(round(p + lag))
         if q + tol >= r.size:
@@ -171,9 +225,16 @@ def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, i
                 continue
         if np.sign(p2) == np.sign(r[p]) and abs(p2) > 0.2 * a[p]:
             ratios.append(abs(p2) / a[p])
+            fronts.append(int(p))
     if not ratios:
-        return 0.0, 0
-    return float(np.median(ratios)), len(ratios)
+        return 0.0, []
+    return float(np.median(ratios)), fronts
+
+
+def wiener_regularisation(ratio: float) -> float:
+    """The Wiener term for an echo of ``ratio`` (see ``REGULARISATION``)."""
+    notch = ((1.0 - ratio) / (1.0 + ratio)) ** 2
+    return float(np.clip(REGULARISATION * notch, 1e-4, 0.02))
 
 
 def deecho(
@@ -182,12 +243,16 @@ def deecho(
     lag_m: float,
     ratio: float,
     *,
-    regularisation: float = 0.02,
+    regularisation: float | None = None,
+    keep_static_gain: bool = True,
 ) -> np.ndarray:
     """Remove the echo ``[1/(1+r), 0 ... 0, r/(1+r)]`` from a profile (Wiener inverse).
 
     The inverse keeps the static gain: a uniform rise stays a uniform rise.
-    Each stretch between NaN gaps is deconvolved on its own.
+    Each stretch between NaN gaps is deconvolved on its own. With
+    ``keep_static_gain=False`` the kernel is the paper's ``[1, 0 ... 0, r]``
+    (equation 9), right where the echo is a second copy of the feature on the
+    road itself, as in the paper's Figure 3 simulation.
 
     Examples
     --------
@@ -214,7 +279,10 @@ def deecho(
         base = x[0]
         spec = np.fft.rfft(x - base, nfft)
         freq = np.fft.rfftfreq(nfft, d=spacing_m)
-        h = (1.0 + ratio * np.exp(-2j * np.pi * freq * lag_m)) / (1.0 + ratio)
-        y = np.fft.irfft(spec * np.conj(h) / (np.abs(h) ** 2 + regularisation), nfft)
+        h = 1.0 + ratio * np.exp(-2j * np.pi * freq * lag_m)
+        if keep_static_gain:
+            h /= 1.0 + ratio
+        lam = wiener_regularisation(ratio) if regularisation is None else regularisation
+        y = np.fft.irfft(spec * np.conj(h) / (np.abs(h) ** 2 + lam), nfft)
         out[idx] = y[pad : pad + seg.size] + base
     return out

@@ -62,6 +62,9 @@ class EngineConfig:
     highpass_hz: float | None = None
     identify: bool = True
     deecho: bool = True
+    #: normalise the echo kernel so a uniform rise stays one (a phone between two
+    #: axles); False is the paper's kernel [1, 0 ... 0, r]
+    echo_keeps_static_gain: bool = True
     #: the equivalent SDOF car when neither the recording nor a prior gives one
     default_frequency_hz: float = 1.3
     default_damping_ratio: float = 0.3
@@ -231,7 +234,8 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
     smnd_profile = road.copy()
     echo = _echo(smnd_profile, usable, cfg, recording)
     if cfg.deecho and echo.ratio > 0:
-        elevation = deecho(smnd_profile, cfg.spacing_m, echo.lag_m, echo.ratio)
+        elevation = deecho(smnd_profile, cfg.spacing_m, echo.lag_m, echo.ratio,
+                           keep_static_gain=cfg.echo_keeps_static_gain)
     else:
         elevation = smnd_profile
     # positions: the profile is the road under the front wheel, ahead of the phone

@@ -67,10 +67,11 @@ DEFAULT_MAX_ORDER = 16
 #: Least modal amplitude times sqrt(pooled samples) for the body mode: noise fits
 #: numerical poles of amplitude about 1 / sqrt(N).
 MIN_SIGNIFICANCE = 4.0
-#: Least likelihood ratio (Whittle) of the fitted SDOF car against white noise;
-#: about chi-squared with 3 degrees of freedom on noise alone, so 30 is far out
-#: in its tail (p < 1e-5).
-MIN_LIKELIHOOD_RATIO = 30.0
+#: Least likelihood ratio (Whittle) of the fitted SDOF car against white noise.
+#: On noise alone it is about chi-squared with 3 or 4 degrees of freedom (0.7 to
+#: 11 measured on 20 white-noise records of 1 to 60 minutes), so 20 is in its
+#: tail (p < 1e-3); a car damped at zeta 0.5 gives 18 to 40 from one minute.
+MIN_LIKELIHOOD_RATIO = 20.0
 #: Longest rear-axle echo delay (s) of a window that identification keeps when
 #: the delays are given (2.7 m of wheelbase at 1.8 m/s).
 MAX_ECHO_DELAY_S = 1.5
@@ -131,6 +132,8 @@ class ModalEstimate:
     #: The SSI-Cov mode itself is ``diagram.chosen_frequency_hz`` and
     #: ``diagram.chosen_damping_ratio`` (NaN when there was none).
     method: str = "ssi-cov+ml"
+    #: Likelihood ratio of the fitted SDOF car against white noise (NaN without the fit).
+    likelihood_ratio: float = float("nan")
 
 
 @dataclass(frozen=True, eq=False)
@@ -639,6 +642,7 @@ def identify_body_mode(
     frequency_tol_hz: float = FREQUENCY_TOLERANCE_HZ,
     damping_tol: float = DAMPING_TOLERANCE,
     min_significance: float = MIN_SIGNIFICANCE,
+    min_likelihood_ratio: float = MIN_LIKELIHOOD_RATIO,
     refine: bool = True,
     echo_delay_s: float | np.ndarray | None = None,
     max_blocks: int = MAX_SPREAD_BLOCKS,
@@ -661,7 +665,9 @@ def identify_body_mode(
     damping estimates wander across model orders by more than the paper's 0.11),
     the fit starts from a grid over the band instead. Either way the fitted car
     must explain the spectrum better than white noise by a likelihood ratio of
-    at least ``MIN_LIKELIHOOD_RATIO``; noise alone yields no body mode.
+    at least ``min_likelihood_ratio``; noise alone yields no body mode. When
+    the fit fails that test (or leaves the band) but the diagram did hold a
+    significant stable body mode, the SSI-Cov mode is kept.
 
     The spread is the interquartile range of the estimates of at most
     ``max_blocks`` consecutive blocks of windows, each identified alone (by the
@@ -693,6 +699,8 @@ def identify_body_mode(
         See :func:`choose_body_mode` and :func:`stabilization_diagram`.
     min_significance : float
         Least ``amplitude sqrt(N)`` of the SSI-Cov body mode.
+    min_likelihood_ratio : float
+        Least likelihood ratio of the fitted car against white noise.
     refine : bool
         Refine by the maximum-likelihood SDOF fit (and fall back on it).
     echo_delay_s : float or (n,) ndarray, optional
@@ -808,7 +816,7 @@ def identify_body_mode(
         )
         return d, c
 
-    def fit(windows: np.ndarray, starts) -> tuple[float, float] | None:
+    def fit(windows: np.ndarray, starts) -> tuple[float, float, float] | None:
         counts = float(np.sum(cov.counts[windows, 0]))
         psd = np.sum(cov.power[windows], axis=0) / counts
         fn, zeta, gain = refine_sdof(
@@ -822,25 +830,28 @@ def identify_body_mode(
         )
         # Each pooled ordinate averages counts / nfft independent periodogram values.
         ratio = 2.0 * gain * counts / nfft
-        if not (ratio >= MIN_LIKELIHOOD_RATIO and band_hz[0] <= fn <= band_hz[1]):
+        if not (ratio >= min_likelihood_ratio and band_hz[0] <= fn <= band_hz[1]):
             return None
-        return fn, zeta
+        return fn, zeta, ratio
 
     every = np.arange(cov.windows)
     diagram, chosen = ssi(every)
     estimate = None
+    ratio = float("nan")
     method = "ssi-cov"
     if refine:
         if chosen is not None:
             starts = [(chosen.frequency_hz, chosen.damping_ratio), (chosen.frequency_hz, 0.35)]
-            method = "ssi-cov+ml"
         else:
             grid = np.geomspace(band_hz[0] * 1.2, band_hz[1] / 1.2, 10)
             starts = [(g, z) for g in grid for z in (0.15, 0.3, 0.5)]
-            method = "ml"
-        estimate = fit(every, starts)
-    elif chosen is not None:
+        fitted = fit(every, starts)
+        if fitted is not None:
+            estimate, ratio = fitted[:2], fitted[2]
+            method = "ssi-cov+ml" if chosen is not None else "ml"
+    if estimate is None and chosen is not None:
         estimate = (chosen.frequency_hz, chosen.damping_ratio)
+        method = "ssi-cov"
     if estimate is None:
         raise IdentificationError(
             f"no significant mode between {band_hz[0]:g} and {band_hz[1]:g} Hz "
@@ -858,13 +869,13 @@ def identify_body_mode(
     blocks = np.array_split(every, min(max_blocks, cov.windows))
     estimates = []
     for b in blocks:
-        if refine:
+        if method != "ssi-cov":
             e = fit(b, [(freq, zeta)])
         else:
             c = ssi(b, near_hz=freq)[1]
             e = None if c is None else (c.frequency_hz, c.damping_ratio)
         if e is not None:
-            estimates.append(e)
+            estimates.append(e[:2])
     if len(estimates) >= 4:
         q75, q25 = np.percentile(np.array(estimates), [75, 25], axis=0)
         f_spread, z_spread = (float(v) for v in q75 - q25)
@@ -881,6 +892,7 @@ def identify_body_mode(
         blocks=len(blocks),
         blocks_identified=len(estimates),
         method=method,
+        likelihood_ratio=ratio,
     )
 
 
