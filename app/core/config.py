@@ -23,7 +23,8 @@ class Settings(BaseSettings):
     #: Celery broker (``redis://...``); None runs trips in the API process.
     broker_url: str | None = None
     #: Largest accepted request body, after gzip decompression too (bytes).
-    max_body_bytes: int = Field(default=64 * 1024 * 1024, ge=1024)
+    #: The default holds a 4-hour trip at 100 Hz in the project's JSON (about 70 MB).
+    max_body_bytes: int = Field(default=128 * 1024 * 1024, ge=1024)
     #: Largest bounding box of ``GET /v1/anomalies`` (km^2): a city or county.
     max_bbox_area_km2: float = Field(default=5000.0, gt=0)
     #: Detections this close to a trip's start or end are never published (m).

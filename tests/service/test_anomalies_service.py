@@ -19,7 +19,8 @@ from app.anomalies.service import (
 )
 from app.core.config import Settings
 from app.trips.models import Trip
-from tests.service.builders import anomaly, north, trip_result
+
+from .builders import anomaly, north, trip_result
 
 START = datetime(2026, 1, 1, tzinfo=UTC)
 

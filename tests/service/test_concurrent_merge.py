@@ -18,7 +18,8 @@ from app.core.db import make_engine
 from app.devices.models import Device
 from app.devices.service import create_device
 from app.trips.models import Trip
-from tests.service.builders import anomaly, north, trip_result
+
+from .builders import anomaly, north, trip_result
 
 ORIGIN = (-33.45, -70.66)  # a place no other test uses
 

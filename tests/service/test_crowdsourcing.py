@@ -18,7 +18,8 @@ from app.simulator import paper_recording, paper_road
 from app.simulator.halfcar import random_car
 from app.simulator.road import feature_positions, make_road
 from app.simulator.trip import simulate_trip
-from tests.service.phone import Phone
+
+from .phone import Phone
 
 N_CARS, TRIPS_PER_CAR = 3, 2
 N_TRIPS = N_CARS * TRIPS_PER_CAR
@@ -228,7 +229,8 @@ def test_a_trip_whose_job_was_lost_is_found_by_the_sweep(stack):
     from app.devices.models import Device
     from app.importers.native import from_recording as _from_recording
     from app.trips.service import create_trip, read_upload
-    from tests.service.builders import parked_recording
+
+    from .builders import parked_recording
 
     _, client = stack
     phone = Phone(client, "lost job")

@@ -17,8 +17,9 @@ from app.importers.native import from_recording
 from app.main import create_app
 from app.simulator.export import sensorlogger_zip
 from app.trips.models import Trip
-from tests.service.builders import parked_recording
-from tests.service.phone import Phone
+
+from .builders import parked_recording
+from .phone import Phone
 
 
 @pytest.fixture(scope="module")

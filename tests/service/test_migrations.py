@@ -49,7 +49,7 @@ def test_postgres_schema_matches_the_models_with_a_gist_index(postgres_url):
 
 @pytest.mark.postgres
 def test_postgres_goes_down_and_up():
-    from tests.service.conftest import drop_postgres_database, fresh_postgres_database
+    from .conftest import drop_postgres_database, fresh_postgres_database
 
     name = "pavetrace_test_migrations"
     url = fresh_postgres_database(name)

@@ -19,7 +19,8 @@ from app.simulator import paper_recording, paper_road
 from app.trips import repository
 from app.trips.models import Trip, TripUpload
 from app.trips.service import create_trip, read_upload, run_trip_job, sweep_stuck_trips
-from tests.service.builders import parked_recording
+
+from .builders import parked_recording
 
 
 def _upload(rec, client_trip_id="trip-1", vehicle_id=None):

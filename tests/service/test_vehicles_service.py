@@ -8,7 +8,8 @@ import pytest
 from app.core.errors import NotFound
 from app.trips.models import Trip
 from app.vehicles.service import get_or_create_vehicle, get_vehicle, prior_hints, record_estimate
-from tests.service.builders import vehicle
+
+from .builders import vehicle
 
 
 def _trip(session, device, vehicle_id, n):
