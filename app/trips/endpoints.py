@@ -8,7 +8,6 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from app.core.deps import CurrentDevice, SessionDep, SettingsDep
-from app.importers.native import NativeTrip
 from app.trips import service
 from app.trips.schemas import ProfileOut, TripAccepted, TripOut
 
@@ -16,6 +15,8 @@ router = APIRouter(prefix="/v1/trips", tags=["trips"])
 
 TripId = Annotated[str, Path(min_length=1, max_length=64)]
 
+# The body is read by hand (to dispatch on Content-Type); its schema is published anyway
+# (NativeTrip is added to the components by app.main).
 _UPLOAD_BODY = {
     "requestBody": {
         "required": True,
@@ -75,6 +76,3 @@ def read_profile(session: SessionDep, device: CurrentDevice, trip_id: TripId) ->
     """The trip's estimated road profile on its distance grid."""
     return service.read_profile(session=session, device=device, trip_id=trip_id)
 
-
-# The upload body is read by hand (to dispatch on Content-Type); publish its schema anyway.
-NATIVE_TRIP_SCHEMA = NativeTrip
