@@ -610,10 +610,10 @@ def refine_sdof(
             thetas.append(theta0)
         else:
             thetas.extend(np.append(theta0, r0) for r0 in (0.1, 0.9))
-    # Only the two most likely starts are searched from (a grid is screened).
+    # Only the three most likely starts are searched from (a grid is screened).
     thetas.sort(key=nll)
     best = None
-    for theta0 in thetas[:2]:
+    for theta0 in thetas[:3]:
         res = minimize(
             nll,
             theta0,
@@ -840,11 +840,10 @@ def identify_body_mode(
     ratio = float("nan")
     method = "ssi-cov"
     if refine:
+        grid = np.geomspace(band_hz[0] * 1.2, band_hz[1] / 1.2, 10)
+        starts = [(g, z) for g in grid for z in (0.15, 0.3, 0.5)]
         if chosen is not None:
-            starts = [(chosen.frequency_hz, chosen.damping_ratio), (chosen.frequency_hz, 0.35)]
-        else:
-            grid = np.geomspace(band_hz[0] * 1.2, band_hz[1] / 1.2, 10)
-            starts = [(g, z) for g in grid for z in (0.15, 0.3, 0.5)]
+            starts += [(chosen.frequency_hz, chosen.damping_ratio), (chosen.frequency_hz, 0.35)]
         fitted = fit(every, starts)
         if fitted is not None:
             estimate, ratio = fitted[:2], fitted[2]
