@@ -137,7 +137,10 @@ def upload_to_done(base: str, template: str, n: int) -> list[float]:
             assert r.status_code == 202, r.text
             trip_id = r.json()["trip_id"]
             while True:
-                status = c.get(f"/v1/trips/{trip_id}", headers=auth).json()["status"]
+                r = c.get(f"/v1/trips/{trip_id}", headers=auth)
+                if r.status_code != 200:
+                    raise RuntimeError(f"GET /v1/trips/{trip_id}: {r.status_code} {r.text}")
+                status = r.json()["status"]
                 if status in ("done", "failed"):
                     break
                 time.sleep(0.02)
@@ -264,7 +267,7 @@ def drop_postgres(name: str) -> None:
     admin.dispose()
 
 
-def run_backend(kind: str, args, template: str, tmp: Path) -> dict:
+def run_backend(kind: str, args, template: str, tmp: Path, logs: Path) -> dict:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     if kind == "sqlite":
         url = f"sqlite:///{tmp / 'bench.sqlite3'}"
@@ -281,9 +284,9 @@ def run_backend(kind: str, args, template: str, tmp: Path) -> dict:
     migrate(url=url)
     base = f"http://127.0.0.1:{PORT}"
     out: dict = {"backend": kind, "api_processes": api_workers}
-    server = Server(env, api_workers, tmp / f"{kind}-server.log")
+    server = Server(env, api_workers, logs / f"{kind}-server.log")
     try:
-        worker = Worker(env, tmp / f"{kind}-worker.log") if kind == "postgres" else None
+        worker = Worker(env, logs / f"{kind}-worker.log") if kind == "postgres" else None
         try:
             upload_to_done(base, template, 2)  # warm up (imports, caches)
             lat = upload_to_done(base, template, args.latency_trips)
@@ -319,10 +322,14 @@ def main() -> None:
     template = json.dumps(body)
     size = len(gzip.compress(template.encode(), 6))
     rows = []
+    logs = Path(tempfile.gettempdir()) / "pavetrace-bench"
+    logs.mkdir(exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         for kind in (["sqlite", "postgres"] if args.backend == "both" else [args.backend]):
-            print(f"running {kind} ...", file=sys.stderr, flush=True)
-            rows.append(run_backend(kind, args, template, Path(tmp)))
+            print(f"running {kind} (server and worker logs in {logs}) ...", file=sys.stderr,
+                  flush=True)
+            rows.append(run_backend(kind, args, template, Path(tmp), logs))
+            print(rows[-1], file=sys.stderr, flush=True)
     print(f"\nMachine: {machine()}")
     print(f"Trip: {rec.duration_s:.0f} s at 100 Hz, {len(template) / 1e3:.0f} kB of JSON, "
           f"{size / 1e3:.0f} kB gzipped; {args.anomalies:,} anomalies over 200 km x 200 km\n")

@@ -15,7 +15,7 @@ from sqlalchemy import func, select
 from app.core.config import Settings
 from app.importers.native import from_recording
 from app.main import create_app
-from app.simulator.export import sensorlogger_zip
+from app.simulator.export import phyphox_zip, sensorlogger_json, sensorlogger_zip
 from app.trips.models import Trip
 
 from .builders import parked_recording
@@ -200,23 +200,35 @@ def test_the_same_client_trip_id_gives_the_same_trip(client, valid_body):
     assert _stored_trips(client, phone.device_id) == 1
 
 
-def test_a_sensor_logger_zip_is_stored_once_by_its_hash(client):
-    phone = Phone(client, "zip")
-    data = sensorlogger_zip(parked_recording(seconds=15.0, seed=3))
+EXPORTS = {
+    "sensorlogger-csv-zip": (lambda rec: sensorlogger_zip(rec, platform="ios"), "application/zip"),
+    "sensorlogger-json": (sensorlogger_json, "application/json"),
+    "phyphox-zip": (lambda rec: phyphox_zip(rec, time_meta=False, column_style="simple"),
+                    "application/zip"),
+}
+
+
+@pytest.mark.parametrize("source", list(EXPORTS))
+def test_phone_app_exports_are_stored_once_by_their_hash(client, source):
+    phone = Phone(client, source)
+    export, content_type = EXPORTS[source]
+    data = export(parked_recording(seconds=15.0, seed=3))
     url = "/v1/trips?vehicle_id=my-car&wheelbase_m=2.6"
-    h = {**phone.headers, "Content-Type": "application/zip"}
+    h = {**phone.headers, "Content-Type": content_type}
     first = client.post(url, content=data, headers=h)
     again = client.post(url, content=data, headers=h)
     assert (first.status_code, again.status_code) == (202, 200), first.text
     assert first.json()["trip_id"] == again.json()["trip_id"]
     trip = phone.wait(first.json()["trip_id"], timeout=60)
-    assert trip["source"].startswith("sensorlogger")
+    assert trip["source"] == source
+    assert trip["notes"]  # which files and columns were used
     assert trip["client_trip_id"].startswith("sha256-")
-    assert trip["status"] == "failed"  # parked: the engine says why
+    assert trip["status"] == "failed"  # parked: the engine says why, once it re-imported it
     assert "moved only" in trip["error"]
     r = client.post("/v1/trips?wheelbase_m=30", content=data, headers=h)
     assert r.status_code == 422
     assert r.json()["field"] == "wheelbase_m"
+    assert _stored_trips(client, phone.device_id) == 1
 
 
 def test_others_see_404_and_anonymous_401(client, valid_body):
