@@ -1,0 +1,149 @@
+"""Benchmark of the body-mode identification (app.engine.ssi): accuracy and speed.
+
+Prints one table: for SDOF cars, two close modes and the project's half car,
+the median and 90th-percentile errors of the identified natural frequency and
+damping ratio, and the share of recordings within the issue's targets (5 % and
+20 % on the SDOF car, 10 % and 30 % of the bounce mode on the half car); then
+the time to identify one hour of driving on one core.
+
+Run: ``python benchmarks/ssi.py [--quick]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from scipy import signal
+
+from app.engine.ssi import IdentificationError, identify_body_mode
+
+FS = 100.0
+NOISE = 0.05
+
+
+def sdof_car(f_hz, zeta, seconds, rng, road_psd=2.5e-4):
+    """SDOF car on a road of white vertical velocity (one-sided PSD road_psd), plus noise."""
+    wn = 2 * np.pi * f_hz
+    car = signal.StateSpace(
+        [[0.0, 1.0], [-(wn**2), -2 * zeta * wn]],
+        [[-1.0], [2 * zeta * wn]],
+        [[-(wn**2), -2 * zeta * wn]],
+        [[2 * zeta * wn]],
+    ).to_discrete(1 / FS)
+    n = int(seconds * FS)
+    _, acc, _ = signal.dlsim(car, rng.normal(0.0, np.sqrt(road_psd * FS / 2), n + 1000))
+    return acc[1000:, 0] + rng.normal(0.0, NOISE, n)
+
+
+def half_car_trip(seed):
+    """A trip of the project's simulator and its ordinary driving (see tests/engine/test_ssi.py)."""
+    from app.simulator.halfcar import body_mode
+    from app.simulator.scenario import simulated_trip
+
+    trip = simulated_trip(
+        seed=seed,
+        road_seed=seed,
+        length_m=900.0,
+        road_class="BC"[seed % 2],
+        cruise_speed_mps=(3.0, 5.0, 7.0, 8.0)[seed % 4],
+        n_bumps=3,
+        n_potholes=3,
+    )
+    truth = trip.truth
+    rng = np.random.default_rng(seed)
+    acc = truth.vertical_acceleration_mps2 + rng.normal(0.0, NOISE, truth.t_s.size)
+    fs = (truth.t_s.size - 1) / (truth.t_s[-1] - truth.t_s[0])
+    ordinary = truth.speed_mps > 2.0
+    for f in truth.features:
+        ordinary &= (truth.t_s < f.t_front_s - 3.0) | (truth.t_s > f.t_rear_centre_s + 3.0)
+    delay = truth.wheelbase_m / np.maximum(truth.speed_mps, 0.5)
+    mode = body_mode(truth.car)
+    return acc, fs, ordinary, delay, mode.frequency_hz, mode.damping_ratio
+
+
+def row(name, cases, f_tol, z_tol):
+    f_err, z_err, secs = [], [], []
+    for run, f, z in cases:
+        try:
+            est = run()
+        except IdentificationError:
+            f_err.append(np.inf)
+            z_err.append(np.inf)
+            continue
+        f_err.append(abs(est.frequency_hz / f - 1))
+        z_err.append(abs(est.damping_ratio / z - 1))
+        secs.append(est.seconds)
+    f_err, z_err = np.array(f_err), np.array(z_err)
+    within = np.mean((f_err < f_tol) & (z_err < z_tol))
+    found = np.isfinite(f_err)
+    missed = int(np.sum(~found))
+    # Errors over the recordings identified; a miss counts against "within".
+    fe, ze = f_err[found], z_err[found]
+    print(
+        f"{name:<58} {len(cases):>4} {np.median(secs):>6.0f} "
+        f"{100 * np.median(fe):>6.1f} {100 * np.percentile(fe, 90):>6.1f} "
+        f"{100 * np.median(ze):>6.1f} {100 * np.percentile(ze, 90):>6.1f} "
+        f"{100 * within:>7.0f} {missed:>5}"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer recordings")
+    args = parser.parse_args()
+    reps = 1 if args.quick else 4
+    rng = np.random.default_rng(20261213)
+    grid = [(f, z) for f in (1.0, 1.3, 1.6) for z in (0.2, 0.35, 0.5)]
+
+    print(
+        f"{'case':<58} {'n':>4} {'s':>6} {'f med':>6} {'f p90':>6} "
+        f"{'z med':>6} {'z p90':>6} {'within':>7} {'miss':>5}"
+    )
+    print(f"{'':<58} {'':>4} {'':>6} {'%':>6} {'%':>6} {'%':>6} {'%':>6} {'%':>7}")
+    for seconds in (60.0, 120.0, 600.0):
+        for refine in (True, False):
+            cases = []
+            for _ in range(reps):
+                for f, z in grid:
+                    acc = sdof_car(f, z, seconds, rng)
+                    cases.append(
+                        (lambda a=acc, r=refine: identify_body_mode(a, FS, refine=r), f, z)
+                    )
+            label = "SSI-Cov + ML fit" if refine else "SSI-Cov alone"
+            row(f"SDOF 1.0-1.6 Hz, zeta 0.2-0.5, {seconds:.0f} s, {label}", cases, 0.05, 0.20)
+    for seconds in (60.0, 120.0):
+        cases = []
+        for _ in range(3 * reps):
+            acc = sdof_car(1.07, 0.27, seconds, rng) + 0.6 * sdof_car(1.25, 0.24, seconds, rng)
+            cases.append((lambda a=acc: identify_body_mode(a, FS), 1.07, 0.27))
+        row(f"two modes 1.07/0.27 + 1.25/0.24, {seconds:.0f} s", cases, 0.10, 0.30)
+    trips = [half_car_trip(seed) for seed in range(11, 11 + 3 * reps)]
+    for echo in (False, True):
+        cases = []
+        for acc, fs, ordinary, delay, f, z in trips:
+            kw = {"echo_delay_s": delay} if echo else {}
+            cases.append(
+                (
+                    lambda a=acc, s=fs, o=ordinary, k=kw: identify_body_mode(a, s, segments=o, **k),
+                    f,
+                    z,
+                )
+            )
+        label = "axle delays given" if echo else "no axle delays"
+        row(f"half-car trips (simulator), {label}", cases, 0.10, 0.30)
+
+    acc = sdof_car(1.3, 0.3, 3600.0, rng)
+    speed = 6.0 + 2.0 * np.sin(np.arange(acc.size) / FS / 60.0)
+    for kw, label in (({}, ""), ({"echo_delay_s": 2.7 / speed}, " with axle delays")):
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            identify_body_mode(acc, FS, **kw)
+            best = min(best, time.perf_counter() - t0)
+        print(f"one hour at 100 Hz{label}: {best:.3f} s ({3600.0 / best:.0f}x real time)")
+
+
+if __name__ == "__main__":
+    main()
