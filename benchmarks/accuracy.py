@@ -61,9 +61,10 @@ def paper_max_error_cm(profile, *, fn=1.18, zeta=0.5, speed=2.24, noise=0.0, den
 def paper_cases(quick: bool) -> list[list[object]]:
     rows = []
     road, road2, fig3 = paper_road(), paper_road(scale=2.0), paper_double_bump()
+    fig3_err = paper_max_error_cm(fig3, deecho=True, echo_keeps_static_gain=False,
+                                  two_axle_frequency_factor=1.0)
     rows.append(["Fig. 3: double bump on the road (echo), no noise, deechoed with the "
-                 "paper's kernel [1, 0...0, r]", "- (shown, no figure)",
-                 f"{paper_max_error_cm(fig3, deecho=True, echo_keeps_static_gain=False):.2f}"])
+                 "paper's kernel [1, 0...0, r]", "- (shown, no figure)", f"{fig3_err:.2f}"])
     rows.append(["Fig. 4: arbitrary profile, no noise", "< 0.3",
                  f"{paper_max_error_cm(road):.2f}"])
     for sigma in (0.05, 0.3):

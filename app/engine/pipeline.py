@@ -68,6 +68,13 @@ class EngineConfig:
     #: the equivalent SDOF car when neither the recording nor a prior gives one
     default_frequency_hz: float = 1.3
     default_damping_ratio: float = 0.3
+    #: SMND's equivalent SDOF for a two-axle car, relative to its body-bounce
+    #: frequency. The phone between the axles feels the front wheel through
+    #: bounce and pitch together, whose best single-mode fit sits above the
+    #: bounce mode; 1.15 is the best fit over simulated half cars (training
+    #: seeds; benchmarks/accuracy.py reports held-out ones). A car with no echo
+    #: (one axle, the paper's SDOF) uses its mode as identified.
+    two_axle_frequency_factor: float = 1.15
     #: seconds at each end of a part that the detector leaves alone
     edge_guard_s: float = 1.5
     roughness_segment_m: float = 100.0
@@ -99,6 +106,30 @@ def _steady_pieces(v: VerticalSignal) -> list[VerticalSignal]:
     return out
 
 
+def _smnd_pair(clean, fs, fn, zeta, highpass):
+    res = smnd(clean, fs, fn, zeta, highpass_hz=highpass)
+    return res.road, res.displacement
+
+
+def _to_distance(parts: list[_Part], grid, t_grid, odo: Odometry, guard_s: float):
+    """Road and displacement of every part on the distance grid, and where they are usable."""
+    road = np.full(grid.size, np.nan)
+    disp = np.full(grid.size, np.nan)
+    usable = np.zeros(grid.size, bool)
+    for p in parts:
+        t = p.signal.t
+        s = np.interp(t, odo.t, odo.distance_m)
+        covered = (grid >= s[0]) & (grid <= s[-1])
+        tg = t_grid[covered]
+        road[covered] = np.interp(tg, t, p.road)
+        disp[covered] = np.interp(tg, t, p.displacement)
+        ok = ~p.signal.unreliable & (p.speed >= STANDING_SPEED_MPS)
+        ok_g = np.interp(tg, t, ok.astype(float)) > 0.999
+        inner = (tg >= t[0] + guard_s) & (tg <= t[-1] - guard_s)
+        usable[covered] = ok_g & inner
+    return road, disp, usable
+
+
 def _ordinary_driving(v: VerticalSignal, speed: np.ndarray) -> np.ndarray:
     """Samples of ordinary driving: moving, phone still in its holder, no bump nearby."""
     a = v.acc
@@ -118,8 +149,9 @@ def _runs(mask: np.ndarray, offset: int = 0) -> list[tuple[int, int]]:
     return out
 
 
-def _identify(parts: list[VerticalSignal], speeds: list[np.ndarray]):
-    """SSI-Cov on the ordinary driving of all parts, pooled."""
+def _identify(parts: list[VerticalSignal], speeds: list[np.ndarray], wheelbase_m: float | None):
+    """SSI-Cov on the ordinary driving of all parts, pooled; with the rear axle's
+    delay (wheelbase / speed) at every sample when the wheelbase is known."""
     fs = parts[0].fs
     segments: list[tuple[int, int]] = []
     offset = 0
@@ -127,8 +159,11 @@ def _identify(parts: list[VerticalSignal], speeds: list[np.ndarray]):
         segments += _runs(_ordinary_driving(v, sp), offset)
         offset += v.acc.size
     acc = np.concatenate([v.acc for v in parts])
+    delay = None
+    if wheelbase_m is not None:
+        delay = wheelbase_m / np.maximum(np.concatenate(speeds), STANDING_SPEED_MPS)
     try:
-        return ssi.identify_body_mode(acc, fs, segments=segments), None
+        return ssi.identify_body_mode(acc, fs, segments=segments, echo_delay_s=delay), None
     except ssi.IdentificationError as exc:
         return None, exc
 
@@ -198,36 +233,30 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
             "location",
         )
 
-    # 4. the car, from its own vibration
-    vehicle, diagram = _vehicle(recording, cfg, signals, speeds, warnings)
-    fn, zeta = vehicle.natural_frequency_hz, vehicle.damping_ratio
-
-    # 2., 3. and 5. denoise, integrate, SMND
-    parts = []
-    highpass = cfg.highpass_hz or drift_cutoff_hz(np.concatenate([s.acc for s in signals]), fs)
-    for s, sp in zip(signals, speeds, strict=True):
-        clean = denoise(s.acc, fs, cfg.denoise)
-        res = smnd(clean, fs, fn, zeta, highpass_hz=highpass)
-        parts.append(_Part(s, sp, res.road, res.displacement))
-
-    # 6. to distance
     grid = distance_grid(float(odo.distance_m[-1]), cfg.spacing_m)
-    road = np.full(grid.size, np.nan)
-    disp = np.full(grid.size, np.nan)
-    usable = np.zeros(grid.size, bool)
     t_grid = odo.time_at_distance(grid)
-    guard = cfg.edge_guard_s
-    for p in parts:
-        t = p.signal.t
-        s = np.interp(t, odo.t, odo.distance_m)
-        covered = (grid >= s[0]) & (grid <= s[-1])
-        tg = t_grid[covered]
-        road[covered] = np.interp(tg, t, p.road)
-        disp[covered] = np.interp(tg, t, p.displacement)
-        ok = ~p.signal.unreliable & (p.speed >= STANDING_SPEED_MPS)
-        ok_g = np.interp(tg, t, ok.astype(float)) > 0.999
-        inner = (tg >= t[0] + guard) & (tg <= t[-1] - guard)
-        usable[covered] = ok_g & inner
+    highpass = cfg.highpass_hz or drift_cutoff_hz(np.concatenate([s.acc for s in signals]), fs)
+    cleaned = [denoise(s.acc, fs, cfg.denoise) for s in signals]
+
+    def road_in_distance(fn: float, zeta: float):
+        # 2., 3. and 5. denoise, integrate, SMND; 6. to distance
+        parts = [_Part(s, sp, *_smnd_pair(c, fs, fn, zeta, highpass))
+                 for s, sp, c in zip(signals, speeds, cleaned, strict=True)]
+        return _to_distance(parts, grid, t_grid, odo, cfg.edge_guard_s)
+
+    # 4. the car, from its own vibration. The rear axle's input reaches the phone
+    # a wheelbase after the front one, which SSI-Cov must know (ssi.py); when the
+    # wheelbase is not given, a first pass with the prior (or a default) finds it.
+    wheelbase = recording.vehicle.wheelbase_m
+    if wheelbase is None:
+        first = _prior_or_default(recording, cfg)
+        road0, _, usable0 = road_in_distance(first[0] * cfg.two_axle_frequency_factor, first[1])
+        probe = _echo(road0, usable0, cfg, recording)
+        wheelbase = probe.lag_m if probe.ratio > 0 and np.isfinite(probe.lag_m) else None
+    vehicle, diagram = _vehicle(recording, cfg, signals, speeds, warnings, wheelbase)
+    factor = cfg.two_axle_frequency_factor if wheelbase is not None else 1.0
+    smnd_frequency = vehicle.natural_frequency_hz * factor
+    road, disp, usable = road_in_distance(smnd_frequency, vehicle.damping_ratio)
     speed_grid = np.interp(t_grid, odo.t, odo.speed_mps)
 
     # 7. deecho
@@ -265,6 +294,8 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
         echo_source=("recording" if echo.lag_from_data else "prior"),
         parts=len(signals),
         sample_rate_hz=fs,
+        smnd_frequency_hz=smnd_frequency,
+        drift_highpass_hz=highpass,
         warnings=tuple(warnings),
     )
     return TripResult(
@@ -278,12 +309,19 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
     )
 
 
+def _prior_or_default(rec: Recording, cfg: EngineConfig) -> tuple[float, float]:
+    h = rec.vehicle
+    if h.natural_frequency_hz is not None and h.damping_ratio is not None:
+        return h.natural_frequency_hz, h.damping_ratio
+    return cfg.default_frequency_hz, cfg.default_damping_ratio
+
+
 def _vehicle(
-    rec: Recording, cfg: EngineConfig, signals, speeds, warnings
+    rec: Recording, cfg: EngineConfig, signals, speeds, warnings, wheelbase_m: float | None
 ) -> tuple[VehicleParameters, StabilizationDiagram | None]:
     hints = rec.vehicle
     wb = hints.wheelbase_m
-    est, failure = _identify(signals, speeds) if cfg.identify else (None, None)
+    est, failure = _identify(signals, speeds, wheelbase_m) if cfg.identify else (None, None)
     diagram = failure.diagram if failure is not None else None
     if est is not None:
         v = VehicleParameters(

@@ -120,6 +120,9 @@ class Diagnostics:
     echo_source: ParameterSource
     parts: int
     sample_rate_hz: float
+    #: the equivalent SDOF frequency SMND used (Hz) and the drift high-pass (Hz)
+    smnd_frequency_hz: float = float("nan")
+    drift_highpass_hz: float = float("nan")
     warnings: tuple[str, ...] = ()
 
 
