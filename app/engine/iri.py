@@ -169,8 +169,8 @@ def rectified_slope(elevation_m: np.ndarray, dx_m: float) -> np.ndarray:
     slope = (p[base:] - p[:-base]) / (base * dx)
     st, pr = golden_car_matrices(dx)
     z0 = (p[i11] - p[0]) / (i11 * dx)
-    z = _propagate(st, pr, slope, np.array([z0, 0.0, z0, 0.0]))
-    return np.abs(z[:, 0] - z[:, 2])
+    stroke = np.array([1.0, 0.0, -1.0, 0.0])  # z1 - z3, the suspension's slope
+    return np.abs(_propagate(st, pr, slope, np.array([z0, 0.0, z0, 0.0]), stroke))
 
 
 def iri(elevation_m: np.ndarray, dx_m: float) -> float:
@@ -297,11 +297,14 @@ def _finite_runs(p: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(change[::2].tolist(), change[1::2].tolist(), strict=True))
 
 
-def _propagate(st: np.ndarray, pr: np.ndarray, u: np.ndarray, z0: np.ndarray) -> np.ndarray:
-    """States after each step of ``z[i] = ST z[i-1] + PR u[i]``, from ``z0``.
+def _propagate(
+    st: np.ndarray, pr: np.ndarray, u: np.ndarray, z0: np.ndarray, out: np.ndarray
+) -> np.ndarray:
+    """Output ``out @ z[i]`` after each step of ``z[i] = ST z[i-1] + PR u[i]``, from ``z0``.
 
-    Runs as a linear filter per state (scipy.signal.lfilter on the diagonalised
-    system) so that long profiles cost a few vectorised passes, not a Python loop.
+    Runs as one first-order linear filter per eigenvalue of ST
+    (scipy.signal.lfilter in the modal coordinates), so that long profiles cost a
+    few vectorised passes, not a Python loop.
     """
     from scipy.signal import lfilter
 
@@ -309,9 +312,12 @@ def _propagate(st: np.ndarray, pr: np.ndarray, u: np.ndarray, z0: np.ndarray) ->
     inv = np.linalg.inv(vecs)
     q_in = inv @ pr  # input gain in modal coordinates
     q0 = inv @ z0.astype(complex)
-    q = np.empty((u.size, 4), dtype=complex)
+    w = out @ vecs  # output weight of each modal coordinate
+    u_c = u.astype(complex)
+    y = np.zeros(u.size)
     for j in range(4):
         # q_j[i] = evals_j q_j[i-1] + q_in_j u[i], with q_j[-1] = q0_j.
         zi = np.array([evals[j] * q0[j]])
-        q[:, j], _ = lfilter([q_in[j]], [1.0, -evals[j]], u.astype(complex), zi=zi)
-    return (q @ vecs.T).real
+        q, _ = lfilter([q_in[j] * w[j]], [1.0, -evals[j]], u_c, zi=zi * w[j])
+        y += q.real
+    return y

@@ -10,6 +10,7 @@ from app.engine.iri import (
     golden_car_response,
     iri,
     iri_segments,
+    rectified_slope,
 )
 
 # Sayers (1995), Table 1, and ASTM E1926: the golden car's state-transition
@@ -47,6 +48,22 @@ def test_transition_matrices_match_sayers_published_values_for_025_m():
     # A^-1 (ST - I) B (0.0054762056) in its sixth digit, presumably the original
     # program's single-precision arithmetic, so six digits are not asserted.
     np.testing.assert_allclose(pr, SAYERS_PR_025, rtol=2e-5)
+
+
+def test_rectified_slope_follows_the_standards_step_by_step_recursion():
+    # ASTM E1926 / Sayers (1995) as written: slope over the 250 mm base, start
+    # from the 11 m slope, then z = ST z + PR y' one sample at a time.
+    rng = np.random.default_rng(5)
+    dx = 0.05
+    p = np.cumsum(rng.normal(0.0, 1e-3, 1500))
+    base, i11 = 5, 220
+    st, pr = golden_car_matrices(dx)
+    z = np.array([1.0, 0.0, 1.0, 0.0]) * (p[i11] - p[0]) / (i11 * dx)
+    expected = []
+    for i in range(p.size - base):
+        z = st @ z + pr * (p[i + base] - p[i]) / (base * dx)
+        expected.append(abs(z[0] - z[2]))
+    np.testing.assert_allclose(rectified_slope(p, dx), expected, rtol=1e-9, atol=1e-15)
 
 
 @pytest.mark.parametrize("wavelength", [2.0, 5.0, 10.0, 20.0])
