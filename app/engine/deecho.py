@@ -32,6 +32,8 @@ from app.engine.detect import baseline
 #: |H|^2 = ((1 - r) / (1 + r))^2 of the kernel: the inverse is exact but for a
 #: tenth at the kernel's notches, and capped at 0.02 for r near 1.
 REGULARISATION = 0.1
+#: With a single feature pair, the autocorrelation must be at least this strong.
+LONE_PAIR_STRENGTH = 0.3
 #: Range of wheelbases searched when none is given (m): small cars to vans.
 WHEELBASE_RANGE_M = (1.9, 4.2)
 
@@ -149,6 +151,9 @@ def estimate_echo(
     if strength < min_strength:
         return EchoEstimate(lag_m, 0.0, wheelbase_m is None, strength, 0)
     ratio, fronts = _peak_ratio(r, spacing_m, lag_m)
+    if wheelbase_m is None and len(fronts) < 2 and strength < LONE_PAIR_STRENGTH:
+        # one pair of features a plausible wheelbase apart is no proof of an echo
+        return EchoEstimate(lag_m, 0.0, True, strength, len(fronts))
     if ratio > 0 and refine:
         lag_m, ratio = _refine(r, spacing_m, lag_m, ratio, fronts,
                                search_m=0.3 if wheelbase_m is None else 0.0)
