@@ -77,6 +77,9 @@ MIN_LIKELIHOOD_RATIO = 20.0
 MAX_ECHO_DELAY_S = 1.5
 #: Least ordinary driving that identification accepts (s).
 MIN_IDENTIFICATION_S = 20.0
+#: Least RMS of the decimated acceleration (m/s^2): below it the signal is flat
+#: (a phone's own noise is about 0.01 m/s^2).
+MIN_VIBRATION_MPS2 = 1e-4
 #: Most blocks of windows over which the spread is estimated.
 MAX_SPREAD_BLOCKS = 12
 
@@ -792,6 +795,11 @@ def identify_body_mode(
         raise IdentificationError(
             f"only {cov.seconds:.1f} s of ordinary driving; identification needs "
             f"at least {min_seconds:g} s"
+        )
+    if not pool(cov)[0] > MIN_VIBRATION_MPS2**2:
+        raise IdentificationError(
+            f"the acceleration does not vary (RMS under {MIN_VIBRATION_MPS2:g} m/s^2 "
+            "after decimation); there is no vibration to identify a car from"
         )
     orders = list(range(2, max_order + 1, 2))
     fit_band = (0.3, min(5.0, 0.8 * fs_d / 2))

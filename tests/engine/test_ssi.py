@@ -214,6 +214,12 @@ def test_white_noise_gives_no_significant_stable_pole_in_the_diagram():
         identify_body_mode(rng.normal(0.0, 0.3, int(600 * FS)), FS, refine=False)
 
 
+@pytest.mark.parametrize("level", [0.0, 9.81])
+def test_a_flat_signal_is_refused(level):
+    with pytest.raises(IdentificationError, match="does not vary"):
+        identify_body_mode(np.full(12000, level), 200.0)
+
+
 def test_too_little_ordinary_driving_is_refused():
     rng = np.random.default_rng(3)
     acc = sdof_car(1.3, 0.3, 60.0, rng)
