@@ -44,7 +44,9 @@ def get_session(runtime: RuntimeDep) -> Iterator[Session]:
         session.close()
 
 
-SessionDep = Annotated[Session, Depends(get_session)]
+#: scope="function": the commit (and the jobs after it) happen before the response is sent,
+#: so a 202 always means "stored"; FastAPI's default would commit after the response.
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 
 _bearer = HTTPBearer(auto_error=False, description="The token from POST /v1/devices")
 

@@ -273,3 +273,33 @@ def test_random_bytes_never_give_a_500(client, phone):
         for ct in ("application/json", "application/zip", "application/octet-stream"):
             r = _post(client, phone, data, ct)
             assert 400 <= r.status_code < 500, (i, ct, r.status_code, r.text)
+
+
+def test_the_trip_is_committed_before_the_answer_starts(tmp_path, valid_body):
+    """At the moment the 202 starts to go out, another connection already sees the trip."""
+    import sqlite3
+
+    path = tmp_path / "order.sqlite3"
+    seen: list[int] = []
+
+    class CheckAtResponseStart:
+        def __init__(self, app) -> None:
+            self.app = app
+
+        async def __call__(self, scope, receive, send):
+            async def checking_send(message):
+                if (message["type"] == "http.response.start" and scope["type"] == "http"
+                        and scope["method"] == "POST" and scope["path"] == "/v1/trips"):
+                    with sqlite3.connect(path) as other:  # a reader: committed rows only
+                        seen.append(other.execute("SELECT count(*) FROM trips").fetchone()[0])
+                await send(message)
+
+            await self.app(scope, receive, checking_send)
+
+    app = create_app(Settings(database_url=f"sqlite:///{path}"))
+    app.add_middleware(CheckAtResponseStart)
+    with TestClient(app) as c:
+        phone = Phone(c)
+        r = _post(c, phone, json.dumps({**valid_body, "client_trip_id": "order"}).encode())
+        assert r.status_code == 202
+    assert seen == [1]
