@@ -8,12 +8,12 @@ database, and measures
 
 1. the time from upload to ``done`` of a one-minute trip, one at a time, with one
    worker (the embedded thread, or one ``pavetrace worker`` process);
-2. uploads of one-minute trips accepted (202) per second with 1, 8 and 32 concurrent
-   clients (on PostgreSQL with no worker running, so that only the API is measured;
-   on SQLite the embedded worker keeps processing in the same process, as it would);
-3. the latency (median, 95th percentile) of ``GET /v1/anomalies?bbox=...`` for a city
+2. the latency (median, 95th percentile) of ``GET /v1/anomalies?bbox=...`` for a city
    block (200 m x 200 m) and a whole city (20 km x 20 km) over 10^6 anomalies inserted
-   directly into the database (uniform over 200 km x 200 km, about 25 per km^2).
+   directly into the database (uniform over 200 km x 200 km, about 25 per km^2);
+3. uploads of one-minute trips accepted (202) per second with 1, 8 and 32 concurrent
+   clients (on PostgreSQL with no worker running, so that only the API is measured;
+   on SQLite the embedded worker keeps processing in the same process, as it would).
 
 PostgreSQL and Redis are found at ``PAVETRACE_TEST_POSTGRES_URL`` and
 ``PAVETRACE_TEST_REDIS_URL`` (as for the tests). Prints one table.
@@ -294,15 +294,17 @@ def run_backend(kind: str, args, template: str, tmp: Path, logs: Path) -> dict:
             if worker:
                 worker.stop()
         out["done_median_s"], out["done_p95_s"] = np.median(lat), np.percentile(lat, 95)
-        for clients in (1, 8, 32):
-            per_client = max(4, args.uploads // clients)
-            out[f"rate_{clients}"] = upload_rate(base, template, clients, per_client)
+        # the queries before the upload test: on SQLite the embedded worker would still be
+        # working through the uploads' backlog
         t0 = time.perf_counter()
         insert_anomalies(url, args.anomalies)
         out["insert_s"] = time.perf_counter() - t0
         for name, size in (("block", 200.0), ("city", 20_000.0)):
             bbox_latency(base, size, 5)  # warm up
             out[name] = bbox_latency(base, size, args.queries)
+        for clients in (1, 8, 32):
+            per_client = max(4, args.uploads // clients)
+            out[f"rate_{clients}"] = upload_rate(base, template, clients, per_client)
     finally:
         server.stop()
         if kind == "postgres":

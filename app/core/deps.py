@@ -30,10 +30,12 @@ def get_settings_dep(runtime: RuntimeDep) -> Settings:
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 
 
-def get_session(runtime: RuntimeDep) -> Iterator[Session]:
+def get_session(request: Request, runtime: RuntimeDep) -> Iterator[Session]:
     """One session per request: committed when the route returns, rolled back on an
-    error; the jobs the route enqueued are sent only after the commit."""
-    session = runtime.session_factory()
+    error; the jobs the route enqueued are sent only after the commit. GET and HEAD only
+    read (on SQLite their transactions begin deferred and never wait for a writer)."""
+    reads_only = request.method in ("GET", "HEAD") and runtime.read_session_factory is not None
+    session = (runtime.read_session_factory if reads_only else runtime.session_factory)()
     try:
         yield session
         commit_and_dispatch(session, runtime.dispatcher)

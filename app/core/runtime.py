@@ -25,7 +25,7 @@ from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.config import Settings, get_settings
-from app.core.db import make_engine, make_session_factory
+from app.core.db import make_engine, make_session_factory, read_only
 from app.core.jobs import PROCESS_TRIP, CeleryDispatcher, Dispatcher, Job
 
 log = logging.getLogger(__name__)
@@ -57,6 +57,8 @@ class Runtime:
     settings: Settings
     engine: Engine
     session_factory: sessionmaker[Session]
+    #: Sessions of requests that only read (GET): on SQLite they never wait for a writer.
+    read_session_factory: sessionmaker[Session] | None = None
     dispatcher: Dispatcher | None = None
     embedded: EmbeddedWorker | None = field(default=None, repr=False)
 
@@ -64,7 +66,8 @@ class Runtime:
     def create(cls, settings: Settings) -> Runtime:
         engine = make_engine(settings.database_url)
         factory = make_session_factory(engine)
-        rt = cls(settings=settings, engine=engine, session_factory=factory)
+        rt = cls(settings=settings, engine=engine, session_factory=factory,
+                 read_session_factory=make_session_factory(read_only(engine)))
         if settings.broker_url:
             rt.dispatcher = CeleryDispatcher(settings.broker_url)
         else:
