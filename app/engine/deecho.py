@@ -32,6 +32,8 @@ from app.engine.detect import baseline
 #: |H|^2 = ((1 - r) / (1 + r))^2 of the kernel: the inverse is exact but for a
 #: tenth at the kernel's notches, and capped at 0.02 for r near 1.
 REGULARISATION = 0.1
+#: Ratios searched by the refinement, relative to the median Peak2/Peak1.
+RATIO_SEARCH = np.linspace(0.85, 1.15, 7)
 #: With a single feature pair, the autocorrelation must be at least this strong.
 LONE_PAIR_STRENGTH = 0.3
 #: Range of wheelbases searched when none is given (m): small cars to vans.
@@ -168,7 +170,7 @@ def _refine(r: np.ndarray, spacing_m: float, lag_m: float, ratio: float, fronts:
     its bounce, so the echo that SMND leaves is not exactly one wheelbase
     behind nor exactly Peak2/Peak1 high. Around each of the strongest features
     (at most 20), both are searched (the lag within ``search_m``, the ratio
-    within -40 to +40 %) for the smallest energy left one lag behind the
+    within -15 to +15 %) for the smallest energy left one lag behind the
     feature (and, against over-correcting, two lags behind and one ahead)
     relative to the feature's own. A wheelbase that was given is kept.
     """
@@ -192,7 +194,7 @@ def _refine(r: np.ndarray, spacing_m: float, lag_m: float, ratio: float, fronts:
         echo = np.r_[before + k - half : before + k + half + 1,
                      before + 2 * k - half : before + 2 * k + half + 1,
                      before - k - half : before - k + half + 1]
-        for rr in ratio * np.linspace(0.6, 1.4, 9):
+        for rr in ratio * RATIO_SEARCH:
             h = (1.0 + rr * np.exp(-2j * np.pi * freq * lag)) / (1.0 + rr)
             lam = wiener_regularisation(rr)
             out = np.fft.irfft(spec * np.conj(h) / (np.abs(h) ** 2 + lam), nfft, axis=1)

@@ -28,7 +28,7 @@ NOISE_WINDOW_M = 60.0
 class DetectionSettings:
     """Thresholds of the detector (m unless said)."""
 
-    min_height_m: float = 0.02
+    min_height_m: float = 0.025
     snr: float = 4.5
     edge_fraction: float = 0.2
     lobe_reach_m: float = 1.5
