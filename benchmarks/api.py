@@ -246,6 +246,17 @@ def bbox_latency(base: str, size_m: float, n: int, seed: int = 2) -> tuple[float
     return float(np.median(ms)), float(np.percentile(ms, 95)), float(np.mean(matched))
 
 
+def cluster(url: str) -> None:
+    """Rewrite the anomalies in the order of their GiST index (the maintenance step)."""
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(url, isolation_level="AUTOCOMMIT")
+    with engine.connect() as conn:
+        conn.execute(text("CLUSTER anomalies USING ix_anomalies_geom"))
+        conn.execute(text("ANALYZE anomalies"))
+    engine.dispose()
+
+
 def fresh_postgres(name: str) -> str:
     from sqlalchemy import create_engine, text
     from sqlalchemy.engine import make_url
@@ -302,6 +313,15 @@ def run_backend(kind: str, args, template: str, tmp: Path, logs: Path) -> dict:
         for name, size in (("block", 200.0), ("city", 20_000.0)):
             bbox_latency(base, size, 5)  # warm up
             out[name] = bbox_latency(base, size, args.queries)
+        if kind == "postgres":
+            # inserted in random order, a city's anomalies lie on as many table pages as
+            # there are anomalies; CLUSTER puts neighbours on the same pages
+            t0 = time.perf_counter()
+            cluster(url)
+            out["cluster_s"] = time.perf_counter() - t0
+            for name, size in (("block", 200.0), ("city", 20_000.0)):
+                bbox_latency(base, size, 5)
+                out[f"{name}_clustered"] = bbox_latency(base, size, args.queries)
         for clients in (1, 8, 32):
             per_client = max(4, args.uploads // clients)
             out[f"rate_{clients}"] = upload_rate(base, template, clients, per_client)
@@ -348,6 +368,11 @@ def main() -> None:
               f"| {r['done_median_s']:.2f} s / {r['done_p95_s']:.2f} s "
               f"| {b[0]:.1f} ms / {b[1]:.1f} ms ({b[2]:.0f}) "
               f"| {c[0]:.1f} ms / {c[1]:.1f} ms ({c[2]:.0f}) |")
+        if "city_clustered" in r:
+            b, c = r["block_clustered"], r["city_clustered"]
+            print(f"| {names[r['backend']]}, after CLUSTER ({r['cluster_s']:.0f} s) | | | | | "
+                  f"| {b[0]:.1f} ms / {b[1]:.1f} ms ({b[2]:.0f}) "
+                  f"| {c[0]:.1f} ms / {c[1]:.1f} ms ({c[2]:.0f}) |")
     inserted = ", ".join(f"{r['insert_s']:.0f} s" for r in rows)
     print("\n(bbox: the first page of 100 features and numberMatched, over HTTP, one client; "
           f"the anomalies were inserted in {inserted})")
