@@ -65,9 +65,17 @@ class EngineConfig:
     #: normalise the echo kernel so a uniform rise stays one (a phone between two
     #: axles); False is the paper's kernel [1, 0 ... 0, r]
     echo_keeps_static_gain: bool = True
-    #: the equivalent SDOF car when neither the recording nor a prior gives one
-    default_frequency_hz: float = 1.3
-    default_damping_ratio: float = 0.3
+    #: the population of passenger cars (METHOD.md: body 1.1 to 1.6 Hz, damping
+    #: ratio 0.1 to 0.35, taken as +-1.67 standard deviations): the car used when
+    #: neither the recording nor a prior gives one, and the prior that a
+    #: recording's own estimate is weighed against by its spread
+    default_frequency_hz: float = 1.35
+    default_damping_ratio: float = 0.225
+    population_frequency_sd_hz: float = 0.15
+    population_damping_sd: float = 0.08
+    #: the standard deviations given to a vehicle's own prior (earlier trips)
+    prior_frequency_sd_hz: float = 0.1
+    prior_damping_sd: float = 0.06
     #: SMND's equivalent SDOF for a two-axle car, relative to its body-bounce
     #: frequency. The phone between the axles feels the front wheel through
     #: bounce and pitch together, whose best single-mode fit sits above the
@@ -316,6 +324,35 @@ def _prior_or_default(rec: Recording, cfg: EngineConfig) -> tuple[float, float]:
     return cfg.default_frequency_hz, cfg.default_damping_ratio
 
 
+def _posterior(est, hints, cfg: EngineConfig) -> tuple[float, float]:
+    """The recording's estimate weighed against the prior, each by its uncertainty.
+
+    The uncertainty of the recording's estimate is its spread over blocks of
+    windows (interquartile range / 1.349, a standard deviation), taken whole
+    rather than divided by the square root of the blocks, since the estimate's
+    bias (bounce and pitch merging) is larger than its scatter; with too few
+    blocks for a spread (about a minute of driving) the estimate stands. The prior is the
+    vehicle's own (earlier trips) when given, else the population of cars.
+    Normal prior and normal likelihood: the precision-weighted mean.
+    """
+    if hints.natural_frequency_hz is not None and hints.damping_ratio is not None:
+        f0, z0 = hints.natural_frequency_hz, hints.damping_ratio
+        sf0, sz0 = cfg.prior_frequency_sd_hz, cfg.prior_damping_sd
+    else:
+        f0, z0 = cfg.default_frequency_hz, cfg.default_damping_ratio
+        sf0, sz0 = cfg.population_frequency_sd_hz, cfg.population_damping_sd
+
+    def weigh(x, spread, floor, x0, s0):
+        if not np.isfinite(spread):  # too few blocks to tell: the estimate stands
+            return float(x)
+        sd = max(spread / 1.349, floor)
+        w = s0**2 / (s0**2 + sd**2)
+        return float(w * x + (1 - w) * x0)
+
+    return (weigh(est.frequency_hz, est.frequency_spread_hz, 0.02, f0, sf0),
+            weigh(est.damping_ratio, est.damping_spread, 0.01, z0, sz0))
+
+
 def _vehicle(
     rec: Recording, cfg: EngineConfig, signals, speeds, warnings, wheelbase_m: float | None
 ) -> tuple[VehicleParameters, StabilizationDiagram | None]:
@@ -324,9 +361,10 @@ def _vehicle(
     est, failure = _identify(signals, speeds, wheelbase_m) if cfg.identify else (None, None)
     diagram = failure.diagram if failure is not None else None
     if est is not None:
+        f, z = _posterior(est, hints, cfg)
         v = VehicleParameters(
-            natural_frequency_hz=float(est.frequency_hz),
-            damping_ratio=float(est.damping_ratio),
+            natural_frequency_hz=f,
+            damping_ratio=z,
             source="recording",
             wheelbase_m=wb,
             wheelbase_source="prior" if wb is not None else None,
@@ -334,6 +372,8 @@ def _vehicle(
             damping_spread=float(est.damping_spread),
             windows=int(est.windows),
             identified_seconds=float(est.seconds),
+            identified_frequency_hz=float(est.frequency_hz),
+            identified_damping_ratio=float(est.damping_ratio),
         )
         return v, est.diagram
     if hints.natural_frequency_hz is not None and hints.damping_ratio is not None:

@@ -15,7 +15,13 @@ ParameterSource = Literal["recording", "prior", "default"]
 
 @dataclass(frozen=True)
 class VehicleParameters:
-    """The equivalent SDOF car used for SMND, and where it came from."""
+    """The car's body mode, and where it came from.
+
+    With ``source="recording"`` it is this recording's SSI-Cov estimate weighed
+    by its spread against the prior (the vehicle's own or the population's);
+    SMND uses it (times ``EngineConfig.two_axle_frequency_factor`` for a car
+    with two axles, see ``Diagnostics.smnd_frequency_hz``).
+    """
 
     natural_frequency_hz: float
     damping_ratio: float
@@ -29,6 +35,10 @@ class VehicleParameters:
     windows: int = 0
     #: Seconds of ordinary driving the identification rests on.
     identified_seconds: float = 0.0
+    #: SSI-Cov's estimate from this recording alone, before it is weighed
+    #: against the prior (NaN when not identified here).
+    identified_frequency_hz: float = float("nan")
+    identified_damping_ratio: float = float("nan")
 
 
 @dataclass(frozen=True, eq=False)
