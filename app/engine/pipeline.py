@@ -12,7 +12,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import ndimage
@@ -275,6 +275,8 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
                            keep_static_gain=cfg.echo_keeps_static_gain)
     else:
         elevation = smnd_profile
+    if vehicle.wheelbase_m is None and echo.ratio > 0 and echo.lag_from_data:
+        vehicle = replace(vehicle, wheelbase_m=float(echo.lag_m), wheelbase_source="recording")
     # positions: the profile is the road under the front wheel, ahead of the phone
     ahead = echo.front_offset_m if echo.ratio > 0 and np.isfinite(echo.lag_m) else 0.0
     t_road = odo.time_at_distance(grid + ahead)
