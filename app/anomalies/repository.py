@@ -50,6 +50,15 @@ def bbox_select(
     return stmt
 
 
+def page_select(dialect: str, bbox: BBox, *, type_: str | None = None,
+                min_observations: int | None = None, limit: int = 100, offset: int = 0) -> Select:
+    """One page of the box, in id order. The order is on ``id + 0`` so that the planner
+    takes the matches from the spatial index and sorts them (a few ms for a city's 10^4),
+    rather than walking the primary key and testing every row against the box."""
+    stmt = bbox_select(dialect, bbox, type_=type_, min_observations=min_observations)
+    return stmt.order_by(Anomaly.id + 0).limit(limit).offset(offset)
+
+
 def find_in_bbox(
     session: Session, bbox: BBox, *, type_: str | None = None, min_observations: int | None = None,
     limit: int = 100, offset: int = 0,
@@ -57,7 +66,9 @@ def find_in_bbox(
     """One page of the anomalies in the box, ordered by id, and how many match in all."""
     dialect = session.get_bind().dialect.name
     stmt = bbox_select(dialect, bbox, type_=type_, min_observations=min_observations)
-    rows = list(session.scalars(stmt.order_by(Anomaly.id).limit(limit).offset(offset)))
+    rows = list(session.scalars(page_select(dialect, bbox, type_=type_,
+                                            min_observations=min_observations, limit=limit,
+                                            offset=offset)))
     if offset == 0 and len(rows) < limit:
         matched = len(rows)
     else:

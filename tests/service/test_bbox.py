@@ -77,7 +77,7 @@ def test_query_pages_in_id_order(session):
 
 def _plan(session, box) -> str:
     dialect = session.get_bind().dialect.name
-    stmt = repository.bbox_select(dialect, box).order_by(Anomaly.id).limit(100)
+    stmt = repository.page_select(dialect, box)
     compiled = stmt.compile(dialect=session.get_bind().dialect,
                             compile_kwargs={"literal_binds": True})
     prefix = "EXPLAIN QUERY PLAN " if dialect == "sqlite" else "EXPLAIN "
