@@ -332,6 +332,58 @@ def run_backend(kind: str, args, template: str, tmp: Path, logs: Path) -> dict:
     return out
 
 
+def merge_radius_study(n_cars: int = 4, trips_per_car: int = 4) -> None:
+    """How far apart two trips place the same feature, against their GPS accuracies: the
+    measurement behind the merge radius 2 sqrt(acc_a^2 + acc_b^2) (clipped to 5..25 m)."""
+    import itertools
+
+    from app.anomalies.geo import distance_m
+    from app.core.config import Settings
+    from app.engine import process_recording
+    from app.simulator.halfcar import random_car
+    from app.simulator.road import feature_positions, make_road
+    from app.simulator.trip import simulate_trip
+
+    settings = Settings()
+    road = make_road(11, length_m=1000.0, n_bumps=3, n_potholes=2, margin_m=240.0,
+                     bump_length_m=(0.5, 1.0), bump_height_m=(0.05, 0.09),
+                     pothole_depth_m=(0.04, 0.07), pothole_length_m=(0.6, 1.2))
+    truth = feature_positions(road)
+    seen: dict[int, list] = {i: [] for i in range(len(truth))}
+    errors, unmatched = [], 0
+    for k in range(n_cars):
+        car = random_car(np.random.default_rng(100 + k))
+        for j in range(trips_per_car):
+            res = process_recording(simulate_trip(road, car, seed=1000 * k + j,
+                                                  cruise_speed_mps=7.0).recording)
+            for a in res.anomalies:
+                d, i = min((distance_m(a.lat, a.lon, la, lo), i)
+                           for i, (f, la, lo) in enumerate(truth) if f.type == a.type)
+                if d < 15.0:
+                    seen[i].append((a.lat, a.lon, a.position_accuracy_m))
+                    errors.append(d / a.position_accuracy_m)
+                else:
+                    unmatched += 1
+    ratio, inside = [], []
+    for sightings in seen.values():
+        for (la1, lo1, a1), (la2, lo2, a2) in itertools.combinations(sightings, 2):
+            d = distance_m(la1, lo1, la2, lo2)
+            ratio.append(d / np.hypot(a1, a2))
+            r = min(settings.merge_radius_max_m,
+                    max(settings.merge_radius_min_m, 2 * np.hypot(a1, a2)))
+            inside.append(d <= r)
+    q = np.percentile(ratio, [50, 95, 99])
+    e = np.percentile(errors, [50, 95])
+    print(f"{n_cars * trips_per_car} simulated trips over one road with {len(truth)} features "
+          f"(GPS error 3 m per axis, accuracy field 3 to 8 m)")
+    print("| pairs of sightings of one feature | distance / sqrt(acc_a^2 + acc_b^2): median "
+          "| p95 | p99 | within the merge radius | sighting to truth / acc: median | p95 "
+          "| sightings 15 m from any feature |")
+    print("|---|---|---|---|---|---|---|---|")
+    print(f"| {len(ratio)} | {q[0]:.2f} | {q[1]:.2f} | {q[2]:.2f} | {100 * np.mean(inside):.1f} % "
+          f"| {e[0]:.2f} | {e[1]:.2f} | {unmatched} |")
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--backend", choices=["sqlite", "postgres", "both"], default="both")
@@ -339,7 +391,12 @@ def main() -> None:
     p.add_argument("--uploads", type=int, default=320, help="uploads per concurrency level")
     p.add_argument("--latency-trips", type=int, default=10)
     p.add_argument("--queries", type=int, default=200)
+    p.add_argument("--merge-radius", action="store_true",
+                   help="only the measurement behind the merge radius (no server)")
     args = p.parse_args()
+    if args.merge_radius:
+        merge_radius_study()
+        return
     rec, body = one_minute_trip()
     template = json.dumps(body)
     size = len(gzip.compress(template.encode(), 6))
