@@ -29,8 +29,10 @@ def _process(args: argparse.Namespace) -> int:
         print(f"  note: {note}")
     spread = ""
     if v.source == "recording":
-        spread = (f" (spread {v.frequency_spread_hz:.2f} Hz, {v.damping_spread:.2f}; "
-                  f"{v.identified_seconds:.0f} s of ordinary driving)")
+        spread = (f" ({v.identified_frequency_hz:.3f} Hz and {v.identified_damping_ratio:.3f} "
+                  f"from {v.identified_seconds:.0f} s of ordinary driving, spread "
+                  f"{v.frequency_spread_hz:.2f} Hz and {v.damping_spread:.2f}, weighed against "
+                  "the prior)")
     print(f"vehicle: natural frequency {v.natural_frequency_hz:.3f} Hz, damping ratio "
           f"{v.damping_ratio:.3f}, {source}{spread}")
     d = result.diagnostics

@@ -75,9 +75,16 @@ def plot_trip(result: TripResult, path: str, *, title: str | None = None) -> Non
         ax_stab.scatter(d.frequency_hz[d.stable], d.order[d.stable], s=14, marker="o",
                         facecolor="none", edgecolor="k", label="stable")
         if np.isfinite(d.chosen_frequency_hz):
-            ax_stab.axvline(d.chosen_frequency_hz, color=BUMP_COLOUR, lw=1,
-                            label=f"body mode {d.chosen_frequency_hz:.2f} Hz, "
+            ax_stab.axvline(d.chosen_frequency_hz, color="0.3", lw=1, ls=":",
+                            label=f"SSI-Cov's pick {d.chosen_frequency_hz:.2f} Hz, "
                                   f"zeta {d.chosen_damping_ratio:.2f}")
+        if np.isfinite(v.identified_frequency_hz):
+            ax_stab.axvline(v.identified_frequency_hz, color=BUMP_COLOUR, lw=1,
+                            label=f"refined {v.identified_frequency_hz:.2f} Hz, "
+                                  f"zeta {v.identified_damping_ratio:.2f}")
+        ax_stab.axvline(v.natural_frequency_hz, color="k", lw=1.5,
+                        label=f"used ({v.source}) {v.natural_frequency_hz:.2f} Hz, "
+                              f"zeta {v.damping_ratio:.2f}")
         ax_stab.set_xlim(0, 6)
         ax_stab.legend(fontsize=7, loc="lower right")
     else:

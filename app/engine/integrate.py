@@ -45,23 +45,26 @@ def highpass_sos(fs: float, cutoff_hz: float) -> np.ndarray:
     return _sos([0, 0], butter2_poles(cutoff_hz), 1.0, fs)
 
 
-def pad_odd(x: np.ndarray, n: int) -> np.ndarray:
-    """Odd extension of ``x`` by ``n`` samples at both ends (as filtfilt pads)."""
+def pad_even(x: np.ndarray, n: int) -> np.ndarray:
+    """Mirror ``x`` by ``n`` samples at both ends.
+
+    An acceleration has no mean; its mirror has none either, whereas filtfilt's
+    odd extension (``2 x[0] - x``) adds twice the last sample as an offset over
+    the whole pad, which double integration turns into a drift at both ends.
+    """
     n = min(n, x.size - 1)
     if n <= 0:
         return x.copy()
-    left = 2 * x[0] - x[n:0:-1]
-    right = 2 * x[-1] - x[-2 : -n - 2 : -1]
-    return np.concatenate((left, x, right))
+    return np.concatenate((x[n:0:-1], x, x[-2 : -n - 2 : -1]))
 
 
 def forward_backward(
     x: np.ndarray, forward: np.ndarray, backward: np.ndarray, pad: int
 ) -> np.ndarray:
-    """Run ``forward`` (sos) causally and ``backward`` (sos) in reverse over an
-    odd-padded copy of ``x``, and cut the padding off."""
+    """Run ``forward`` (sos) causally and ``backward`` (sos) in reverse over a
+    mirrored copy of ``x``, and cut the mirror off."""
     n = min(pad, x.size - 1)
-    y = signal.sosfilt(forward, pad_odd(x, n))
+    y = signal.sosfilt(forward, pad_even(x, n))
     y = signal.sosfilt(backward, y[::-1])[::-1]
     return y[n : n + x.size] if n > 0 else y
 
