@@ -186,22 +186,35 @@ def _refine(r: np.ndarray, spacing_m: float, lag_m: float, ratio: float, fronts:
     freq = np.fft.rfftfreq(nfft, d=spacing_m)
     half = int(round(0.5 / spacing_m))
     main = slice(before - half, before + half + 1)
-    best = (np.inf, lag_m, ratio)
-    for lag in lag_m + np.arange(-search_m, search_m + 1e-9, spacing_m):
+    lags = lag_m + np.arange(-search_m, search_m + 1e-9, spacing_m)
+    ratios = ratio * RATIO_SEARCH
+    cost = np.empty((lags.size, ratios.size))
+    for i, lag in enumerate(lags):
         k = int(round(lag / spacing_m))
         # what is left one lag behind, what over-correcting puts two lags behind,
         # and (for a rear echo stronger than the front) what lands one lag ahead
         echo = np.r_[before + k - half : before + k + half + 1,
                      before + 2 * k - half : before + 2 * k + half + 1,
                      before - k - half : before - k + half + 1]
-        for rr in ratio * RATIO_SEARCH:
+        for j, rr in enumerate(ratios):
             h = (1.0 + rr * np.exp(-2j * np.pi * freq * lag)) / (1.0 + rr)
             lam = wiener_regularisation(rr)
             out = np.fft.irfft(spec * np.conj(h) / (np.abs(h) ** 2 + lam), nfft, axis=1)
-            cost = float(np.sum(out[:, echo] ** 2) / max(np.sum(out[:, main] ** 2), 1e-12))
-            if cost < best[0]:
-                best = (cost, float(lag), float(rr))
-    return best[1], best[2]
+            cost[i, j] = np.sum(out[:, echo] ** 2) / max(np.sum(out[:, main] ** 2), 1e-12)
+    i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    # between the grid's points, by a parabola through the minimum and its neighbours,
+    # so that a tiny change of the input moves the answer a tiny way
+    return (_vertex(lags, cost[:, j], int(i)), _vertex(ratios, cost[i, :], int(j)))
+
+
+def _vertex(x: np.ndarray, y: np.ndarray, i: int) -> float:
+    if i == 0 or i == x.size - 1:
+        return float(x[i])
+    den = y[i - 1] - 2 * y[i] + y[i + 1]
+    if den <= 0:
+        return float(x[i])
+    frac = 0.5 * (y[i - 1] - y[i + 1]) / den
+    return float(x[i] + np.clip(frac, -0.5, 0.5) * (x[i + 1] - x[i]))
 
 
 def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, list[int]]:
