@@ -2,25 +2,37 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 from geoalchemy2 import Geometry
-from sqlalchemy import Column, Float, Integer, MetaData, Select, Table, func, literal_column, select
+from sqlalchemy import Column, Integer, MetaData, Select, Table, func, literal_column, select
 from sqlalchemy.orm import Session
 
 from app.anomalies.models import Anomaly, Detection
 
-#: The SQLite R*Tree virtual table (made by the migration, kept by triggers).
+#: SQLite's R*Tree (made by the migration, kept by triggers) holds each position as 32-bit
+#: integers of 1e-7 degree (``rtree_i32``): exact at about 1 cm, so it can answer a box on its
+#: own, counts included, without touching the table.
+RTREE_SCALE = 10_000_000
 anomalies_rtree = Table(
     "anomalies_rtree", MetaData(),
     Column("id", Integer, primary_key=True),
-    Column("min_lon", Float), Column("max_lon", Float),
-    Column("min_lat", Float), Column("max_lat", Float),
+    Column("min_lon", Integer), Column("max_lon", Integer),
+    Column("min_lat", Integer), Column("max_lat", Integer),
 )
 #: The PostGIS point generated from lon/lat (made by the migration, GiST-indexed).
 anomalies_geom = literal_column("anomalies.geom", type_=Geometry("POINT", srid=4326))
 
 BBox = tuple[float, float, float, float]
+
+
+def _in_rtree(bbox: BBox) -> tuple:
+    """The R*Tree's condition for the box: positions on the 1e-7 degree grid inside it."""
+    min_lon, min_lat, max_lon, max_lat = bbox
+    r, s = anomalies_rtree, RTREE_SCALE
+    return (r.c.max_lon >= math.ceil(min_lon * s), r.c.min_lon <= math.floor(max_lon * s),
+            r.c.max_lat >= math.ceil(min_lat * s), r.c.min_lat <= math.floor(max_lat * s))
 
 
 def in_bbox(stmt: Select, dialect: str, bbox: BBox) -> Select:
@@ -31,11 +43,7 @@ def in_bbox(stmt: Select, dialect: str, bbox: BBox) -> Select:
         return stmt.where(anomalies_geom.op("&&")(envelope))
     if dialect == "sqlite":
         r = anomalies_rtree
-        stmt = stmt.join(r, r.c.id == Anomaly.id).where(
-            r.c.max_lon >= min_lon, r.c.min_lon <= max_lon,
-            r.c.max_lat >= min_lat, r.c.min_lat <= max_lat,
-        )
-    # the R*Tree keeps 32-bit bounds rounded outwards: filter exactly too
+        return stmt.join(r, r.c.id == Anomaly.id).where(*_in_rtree(bbox))
     return stmt.where(Anomaly.lon.between(min_lon, max_lon), Anomaly.lat.between(min_lat, max_lat))
 
 
@@ -52,11 +60,27 @@ def bbox_select(
 
 def page_select(dialect: str, bbox: BBox, *, type_: str | None = None,
                 min_observations: int | None = None, limit: int = 100, offset: int = 0) -> Select:
-    """One page of the box, in id order. The order is on ``id + 0`` so that the planner
-    takes the matches from the spatial index and sorts them (a few ms for a city's 10^4),
-    rather than walking the primary key and testing every row against the box."""
+    """One page of the box, in id order.
+
+    PostgreSQL orders on ``id + 0`` so that the planner takes the matches from the GiST
+    index and sorts them (a few ms for a city's 10^4) rather than walking the primary key
+    and testing every row; SQLite, without filters, pages the R*Tree's ids alone and reads
+    only the page's rows."""
+    if dialect == "sqlite" and type_ is None and min_observations is None:
+        r = anomalies_rtree
+        ids = select(r.c.id).where(*_in_rtree(bbox)).order_by(r.c.id).limit(limit).offset(offset)
+        return select(Anomaly).where(Anomaly.id.in_(ids)).order_by(Anomaly.id)
     stmt = bbox_select(dialect, bbox, type_=type_, min_observations=min_observations)
     return stmt.order_by(Anomaly.id + 0).limit(limit).offset(offset)
+
+
+def count_select(dialect: str, bbox: BBox, *, type_: str | None = None,
+                 min_observations: int | None = None) -> Select:
+    """How many anomalies the box holds (from the R*Tree alone on SQLite without filters)."""
+    if dialect == "sqlite" and type_ is None and min_observations is None:
+        return select(func.count()).select_from(anomalies_rtree).where(*_in_rtree(bbox))
+    stmt = bbox_select(dialect, bbox, type_=type_, min_observations=min_observations)
+    return select(func.count()).select_from(stmt.with_only_columns(Anomaly.id).subquery())
 
 
 def find_in_bbox(
@@ -65,14 +89,13 @@ def find_in_bbox(
 ) -> tuple[list[Anomaly], int]:
     """One page of the anomalies in the box, ordered by id, and how many match in all."""
     dialect = session.get_bind().dialect.name
-    stmt = bbox_select(dialect, bbox, type_=type_, min_observations=min_observations)
-    rows = list(session.scalars(page_select(dialect, bbox, type_=type_,
-                                            min_observations=min_observations, limit=limit,
-                                            offset=offset)))
+    filters = {"type_": type_, "min_observations": min_observations}
+    rows = list(session.scalars(page_select(dialect, bbox, limit=limit, offset=offset,
+                                            **filters)))
     if offset == 0 and len(rows) < limit:
         matched = len(rows)
     else:
-        matched = session.scalar(select(func.count()).select_from(stmt.subquery())) or 0
+        matched = session.scalar(count_select(dialect, bbox, **filters)) or 0
     return rows, int(matched)
 
 

@@ -180,18 +180,21 @@ def upgrade() -> None:
         op.execute("ALTER TABLE trip_uploads ALTER COLUMN data SET STORAGE EXTERNAL")
         op.execute("ALTER TABLE trip_profiles ALTER COLUMN data SET STORAGE EXTERNAL")
     elif dialect == "sqlite":
+        # integers of 1e-7 degree (about 1 cm): exact, so the R*Tree alone answers a box
+        lon, lat = "CAST(round(new.lon * 1e7) AS INTEGER)", "CAST(round(new.lat * 1e7) AS INTEGER)"
         op.execute(
-            "CREATE VIRTUAL TABLE anomalies_rtree USING rtree(id, min_lon, max_lon, min_lat, max_lat)"
+            "CREATE VIRTUAL TABLE anomalies_rtree USING "
+            "rtree_i32(id, min_lon, max_lon, min_lat, max_lat)"
         )
         op.execute(
             "CREATE TRIGGER anomalies_rtree_insert AFTER INSERT ON anomalies BEGIN "
             "INSERT INTO anomalies_rtree (id, min_lon, max_lon, min_lat, max_lat) "
-            "VALUES (new.id, new.lon, new.lon, new.lat, new.lat); END"
+            f"VALUES (new.id, {lon}, {lon}, {lat}, {lat}); END"
         )
         op.execute(
             "CREATE TRIGGER anomalies_rtree_update AFTER UPDATE OF lat, lon ON anomalies BEGIN "
-            "UPDATE anomalies_rtree SET min_lon = new.lon, max_lon = new.lon, "
-            "min_lat = new.lat, max_lat = new.lat WHERE id = new.id; END"
+            f"UPDATE anomalies_rtree SET min_lon = {lon}, max_lon = {lon}, "
+            f"min_lat = {lat}, max_lat = {lat} WHERE id = new.id; END"
         )
         op.execute(
             "CREATE TRIGGER anomalies_rtree_delete AFTER DELETE ON anomalies BEGIN "

@@ -139,3 +139,17 @@ def test_rtree_follows_updates_and_deletes(session):
     assert rows == []
     np.testing.assert_equal(session.execute(text("SELECT count(*) FROM anomalies_rtree")).scalar(),
                             session.execute(text("SELECT count(*) FROM anomalies")).scalar())
+
+
+def test_edges_are_inside_and_counts_agree_with_pages(session):
+    _insert_grid(session, 20)
+    box = (7.0, 45.0, 7.009, 45.009)  # edges exactly on the grid's points: 10 x 10 inside
+    rows, matched = query_anomalies(session=session, bbox=box, type_=None,
+                                    min_observations=None, limit=1000, offset=0)
+    assert len(rows) == 100
+    _, matched = query_anomalies(session=session, bbox=box, type_=None, min_observations=None,
+                                 limit=30, offset=0)  # a partial page: counted separately
+    assert matched == 100
+    by_type = [query_anomalies(session=session, bbox=box, type_=t, min_observations=None,
+                               limit=5, offset=0)[1] for t in ("pothole", "speed_bump")]
+    assert sum(by_type) == 100
