@@ -56,15 +56,20 @@ def _process(args: argparse.Namespace) -> int:
         iri = [r.iri_m_per_km for r in result.roughness]
         print(f"\nroughness: IRI {min(iri):.1f} to {max(iri):.1f} m/km over "
               f"{len(iri)} stretches of {config.roughness_segment_m:.0f} m")
-    if args.geojson:
-        Path(args.geojson).write_text(json.dumps(feature_collection(result.anomalies), indent=1))
-        print(f"wrote {args.geojson}")
-    if args.plot:
-        from app.plotting import plot_trip
+    try:
+        if args.geojson:
+            Path(args.geojson).write_text(
+                json.dumps(feature_collection(result.anomalies), indent=1))
+            print(f"wrote {args.geojson}")
+        if args.plot:
+            from app.plotting import plot_trip
 
-        plot_trip(result, args.plot, title=f"{Path(args.recording).name}: "
-                  f"{len(result.anomalies)} anomalies over {result.distance_m:.0f} m")
-        print(f"wrote {args.plot}")
+            plot_trip(result, args.plot, title=f"{Path(args.recording).name}: "
+                      f"{len(result.anomalies)} anomalies over {result.distance_m:.0f} m")
+            print(f"wrote {args.plot}")
+    except (OSError, ValueError) as exc:
+        print(f"pavetrace process: cannot write the output: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -72,16 +77,20 @@ def _simulate(args: argparse.Namespace) -> int:
     from app.importers.native import from_recording
     from app.simulator import scenario
 
-    trip = scenario.simulated_trip(
-        seed=args.seed, road_seed=args.road_seed, length_m=args.length, road_class=args.road_class,
-        cruise_speed_mps=args.speed, noise=args.noise,
-    )
-    out = Path(args.out)
-    body = from_recording(trip.recording, client_trip_id=f"sim-{args.road_seed}-{args.seed}",
-                          vehicle_id=f"sim-car-{args.seed}")
-    out.write_text(json.dumps(body))
-    truth_path = out.with_name(out.stem + ".truth.json")
-    truth_path.write_text(json.dumps(scenario.truth_dict(trip), indent=1))
+    try:
+        trip = scenario.simulated_trip(
+            seed=args.seed, road_seed=args.road_seed, length_m=args.length,
+            road_class=args.road_class, cruise_speed_mps=args.speed, noise=args.noise,
+        )
+        out = Path(args.out)
+        body = from_recording(trip.recording, client_trip_id=f"sim-{args.road_seed}-{args.seed}",
+                              vehicle_id=f"sim-car-{args.seed}")
+        out.write_text(json.dumps(body))
+        truth_path = out.with_name(out.stem + ".truth.json")
+        truth_path.write_text(json.dumps(scenario.truth_dict(trip), indent=1))
+    except (OSError, ValueError) as exc:
+        print(f"pavetrace simulate: {exc}", file=sys.stderr)
+        return 2
     print(f"wrote {out} ({trip.recording.duration_s:.0f} s) and its ground truth {truth_path}")
     return 0
 

@@ -61,7 +61,7 @@ class NativeAccelerometer(BaseModel):
 class NativeLocation(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    t: list[float] = Field(min_length=1)
+    t: list[float]
     lat: list[float]
     lon: list[float]
     speed: list[float | None] | None = None

@@ -1,0 +1,84 @@
+"""The ``pavetrace`` command line: simulate, process, and clear errors for bad input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from app.cli import main
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("cli")
+    path = folder / "trip.json"
+    assert main(["simulate", str(path), "--seed", "5", "--road-seed", "6", "--length", "500",
+                 "--speed", "5"]) == 0
+    return path
+
+
+def test_simulate_writes_a_recording_and_its_truth(simulated):
+    body = json.loads(simulated.read_text())
+    truth = json.loads(simulated.with_name("trip.truth.json").read_text())
+    assert set(body) >= {"client_trip_id", "accelerometer", "location"}
+    assert len(body["accelerometer"]["t"]) > 100 * 60
+    assert truth["features"]
+    assert truth["car"]["wheelbase_m"] > 2
+
+
+def test_process_prints_the_car_and_writes_geojson_and_a_plot(simulated, capsys, tmp_path):
+    geo, png = tmp_path / "a.geojson", tmp_path / "p.png"
+    assert main(["process", str(simulated), "--geojson", str(geo), "--plot", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "natural frequency" in out
+    assert "rear-axle echo" in out
+    fc = json.loads(geo.read_text())
+    assert fc["type"] == "FeatureCollection"
+    assert fc["features"]
+    truth = json.loads(simulated.with_name("trip.truth.json").read_text())
+    for f in fc["features"]:
+        assert f["geometry"]["type"] == "Point"
+        lon, lat = f["geometry"]["coordinates"]
+        keys = {"type", "height_m", "length_m", "confidence", "start", "end"}
+        assert keys <= set(f["properties"])
+        # every reported anomaly lies near a true feature (GPS is off by metres)
+        assert min(abs(lat - t["lat"]) * 111e3 for t in truth["features"]) < 20
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert png.stat().st_size > 20_000
+
+
+@pytest.mark.parametrize(
+    ("change", "words"),
+    [
+        (lambda b: b["accelerometer"].update({k: v[:500] for k, v in b["accelerometer"].items()}),
+         "too short"),
+        (lambda b: b["accelerometer"].update({k: v[::4] for k, v in b["accelerometer"].items()}),
+         "samples per second"),
+        (lambda b: b["accelerometer"]["t"].__setitem__(300, 0.0), "backwards"),
+        (lambda b: b["location"].update(t=[], lat=[], lon=[], speed=[], accuracy=[]), "no GPS fix"),
+    ],
+)
+def test_bad_recordings_get_a_sentence_and_no_traceback(simulated, tmp_path, change, words):
+    body = json.loads(simulated.read_text())
+    change(body)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(body))
+    run = subprocess.run([sys.executable, "-m", "app.cli", "process", str(bad)],
+                         capture_output=True, text=True)
+    assert run.returncode == 2
+    assert words in run.stderr
+    assert "Traceback" not in run.stderr
+
+
+def test_nan_in_a_file_gets_a_sentence(simulated, tmp_path):
+    text = simulated.read_text().replace('"x": [', '"x": [NaN, ', 1)
+    body = json.loads(text)
+    body["accelerometer"]["x"].pop()
+    bad = tmp_path / "nan.json"
+    bad.write_text(json.dumps(body))
+    run = subprocess.run([sys.executable, "-m", "app.cli", "process", str(bad)],
+                         capture_output=True, text=True)
+    assert run.returncode == 2
+    assert "finite" in run.stderr
+    assert "Traceback" not in run.stderr
