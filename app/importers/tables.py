@@ -30,7 +30,31 @@ def _decode(data: bytes, name: str) -> str:
         return data.decode("latin-1")
 
 
-class Table:
+class _Columns:
+    """Columns looked up by name, case-insensitively; a missing one is an UploadError."""
+
+    name: str
+    header: list[str]
+
+    def find(self, *names: str) -> int | None:
+        """Index of the first column whose name is one of ``names`` (case-insensitive)."""
+        lower = [h.lower() for h in self.header]
+        for n in names:
+            if n.lower() in lower:
+                return lower.index(n.lower())
+        return None
+
+    def require(self, column: str, expected: str) -> int:
+        i = self.find(column)
+        if i is None:
+            raise self._missing(column, expected)
+        return i
+
+    def _missing(self, column: str, expected: str) -> UploadError:
+        raise NotImplementedError
+
+
+class Table(_Columns):
     """One CSV file: a header and text rows, parsed into numbers column by column."""
 
     def __init__(
@@ -70,23 +94,12 @@ class Table:
     def n_rows(self) -> int:
         return len(self._lines)
 
-    def find(self, *names: str) -> int | None:
-        """Index of the first column whose name is one of ``names`` (case-insensitive)."""
-        lower = [h.lower() for h in self.header]
-        for n in names:
-            if n.lower() in lower:
-                return lower.index(n.lower())
-        return None
-
-    def require(self, column: str, expected: str) -> int:
-        i = self.find(column)
-        if i is None:
-            raise UploadError(
-                f"{self.name} has no {column!r} column; expected the columns {expected} "
-                f"(found: {', '.join(self.header) or 'none'}).",
-                field=f"{self.name}:{column}",
-            )
-        return i
+    def _missing(self, column: str, expected: str) -> UploadError:
+        return UploadError(
+            f"{self.name} has no {column!r} column; expected the columns {expected} "
+            f"(found: {', '.join(self.header) or 'none'}).",
+            field=f"{self.name}:{column}",
+        )
 
     def _split_rows(self) -> list[list[str]]:
         if self._rows is None:
@@ -144,7 +157,7 @@ class Table:
         return out
 
 
-class RecordTable:
+class RecordTable(_Columns):
     """One sensor's records of a JSON export (a list of objects), read like a :class:`Table`."""
 
     def __init__(self, name: str, records: list[dict]) -> None:
@@ -163,22 +176,12 @@ class RecordTable:
     def n_rows(self) -> int:
         return len(self._records)
 
-    def find(self, *names: str) -> int | None:
-        lower = [h.lower() for h in self.header]
-        for n in names:
-            if n.lower() in lower:
-                return lower.index(n.lower())
-        return None
-
-    def require(self, column: str, expected: str) -> int:
-        i = self.find(column)
-        if i is None:
-            raise UploadError(
-                f"The {self.name} records have no {column!r} value; expected {expected} "
-                f"(found: {', '.join(self.header) or 'none'}).",
-                field=f"{self.name}.{column}",
-            )
-        return i
+    def _missing(self, column: str, expected: str) -> UploadError:
+        return UploadError(
+            f"The {self.name} records have no {column!r} value; expected {expected} "
+            f"(found: {', '.join(self.header) or 'none'}).",
+            field=f"{self.name}.{column}",
+        )
 
     def numbers(self, index: int, *, allow_missing: bool = False) -> np.ndarray:
         key = self.header[index]
