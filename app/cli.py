@@ -157,8 +157,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from pydantic import ValidationError
+
     args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except ValidationError as exc:  # the PAVETRACE_* settings
+        problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'settings'}: {e['msg']}"
+                             for e in exc.errors())
+        print(f"pavetrace {args.command}: the PAVETRACE_* settings are not valid: {problems}",
+              file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -15,15 +15,16 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from app.engine.recording import Recording, VehicleHints, make_recording
 
 
 def _finite(values: list[float], name: str) -> list[float]:
-    for i, v in enumerate(values):
-        if not math.isfinite(v):
-            raise ValueError(f"{name}[{i}] is not a finite number")
+    bad = np.flatnonzero(~np.isfinite(np.asarray(values, dtype=float)))
+    if bad.size:
+        raise ValueError(f"{name}[{int(bad[0])}] is not a finite number")
     return values
 
 
@@ -121,7 +122,7 @@ def to_recording(trip: NativeTrip) -> Recording:
     v = trip.vehicle or NativeVehicle()
     return make_recording(
         t=acc.t,
-        xyz=list(zip(acc.x, acc.y, acc.z, strict=True)),
+        xyz=np.column_stack((acc.x, acc.y, acc.z)),
         gps_t=loc.t,
         lat=loc.lat,
         lon=loc.lon,

@@ -24,6 +24,10 @@ class TripVehicle(BaseModel):
     source: Literal["trip", "vehicle", "default"] = Field(
         description="trip: identified on this trip; vehicle: the vehicle's earlier trips; "
         "default: a typical car")
+    identified_frequency_hz: float | None = Field(
+        default=None, description="this trip's own SSI-Cov estimate, before it was weighed "
+        "against the vehicle's prior (null when the trip did not identify the car)")
+    identified_damping_ratio: float | None = None
 
 
 class TripAnomaly(BaseModel):

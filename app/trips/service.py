@@ -271,6 +271,8 @@ def result_json(result: TripResult, public_seqs: set[int]) -> dict:
             "damping_ratio": _num(v.damping_ratio, 4),
             "wheelbase_m": _num(v.wheelbase_m, 3) if v.wheelbase_m is not None else None,
             "source": SOURCE_NAMES.get(v.source, "default"),
+            "identified_frequency_hz": _num(v.identified_frequency_hz, 4),
+            "identified_damping_ratio": _num(v.identified_damping_ratio, 4),
         },
         "anomalies": [
             {

@@ -79,14 +79,21 @@ def record_estimate(
     if existing is None:
         existing = VehicleEstimate(trip_id=trip_id, vehicle_id=vehicle.id)
         session.add(existing)
-    existing.natural_frequency_hz = float(parameters.natural_frequency_hz)
-    existing.damping_ratio = float(parameters.damping_ratio)
+    # the trip's own estimate, not the one weighed against this vehicle's prior:
+    # folding that back in would count the prior again with every trip
+    existing.natural_frequency_hz = _own(parameters.identified_frequency_hz,
+                                         parameters.natural_frequency_hz)
+    existing.damping_ratio = _own(parameters.identified_damping_ratio, parameters.damping_ratio)
     existing.wheelbase_m = wheelbase
     existing.windows = int(parameters.windows)
     existing.identified_seconds = float(parameters.identified_seconds)
     session.flush()
     _refresh(session, vehicle, own_spread=parameters)
     return vehicle
+
+
+def _own(raw: float, used: float) -> float:
+    return float(raw) if np.isfinite(raw) else float(used)
 
 
 def _refresh(

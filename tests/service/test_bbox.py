@@ -122,9 +122,10 @@ def test_postgis_bbox_query_uses_the_gist_index(postgres_url):
     assert "Seq Scan on anomalies" not in plan, plan
 
 
-def test_rtree_follows_updates_and_deletes(session):
-    if session.get_bind().dialect.name != "sqlite":
-        pytest.skip("the R*Tree is SQLite's")
+def test_the_spatial_index_follows_updates_and_deletes(session):
+    """A moved anomaly is found where it went, a deleted one nowhere; the R*Tree (SQLite)
+    or the generated geometry (PostGIS) follows the row."""
+    sqlite = session.get_bind().dialect.name == "sqlite"
     _insert_grid(session, 3)
     a = session.query(Anomaly).order_by(Anomaly.id).first()
     a.lat, a.lon = -33.9, 18.4  # moved to Cape Town
@@ -132,13 +133,19 @@ def test_rtree_follows_updates_and_deletes(session):
     rows, _ = query_anomalies(session=session, bbox=(18.3, -34.0, 18.5, -33.8), type_=None,
                               min_observations=None, limit=10, offset=0)
     assert [r.id for r in rows] == [a.id]
+    if not sqlite:
+        x, y = session.execute(text("SELECT ST_X(geom), ST_Y(geom) FROM anomalies WHERE id = :i"),
+                               {"i": a.id}).one()
+        np.testing.assert_allclose([x, y], [18.4, -33.9])
     session.delete(a)
     session.flush()
     rows, _ = query_anomalies(session=session, bbox=(18.3, -34.0, 18.5, -33.8), type_=None,
                               min_observations=None, limit=10, offset=0)
     assert rows == []
-    np.testing.assert_equal(session.execute(text("SELECT count(*) FROM anomalies_rtree")).scalar(),
-                            session.execute(text("SELECT count(*) FROM anomalies")).scalar())
+    if sqlite:
+        np.testing.assert_equal(
+            session.execute(text("SELECT count(*) FROM anomalies_rtree")).scalar(),
+            session.execute(text("SELECT count(*) FROM anomalies")).scalar())
 
 
 def test_edges_are_inside_and_counts_agree_with_pages(session):

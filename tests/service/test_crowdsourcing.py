@@ -182,7 +182,8 @@ def test_vehicles_keep_their_parameters_and_lend_them_to_short_trips(crowd):
         r = client.get(f"/v1/vehicles/car-{k}", headers=phone.headers)
         assert r.status_code == 200
         v = r.json()
-        identified = [t["vehicle"]["natural_frequency_hz"] for d, t in results
+        # the median of the trips' own estimates (not of the ones weighed against the prior)
+        identified = [t["vehicle"]["identified_frequency_hz"] for d, t in results
                       if d.car == k and t["vehicle"]["source"] == "trip"]
         assert v["trips"] == len(identified)
         if identified:
@@ -192,8 +193,7 @@ def test_vehicles_keep_their_parameters_and_lend_them_to_short_trips(crowd):
     k = next((k for k in range(N_CARS)
               if client.get(f"/v1/vehicles/car-{k}", headers=phones[k].headers).json()["trips"]),
              None)
-    if k is None:
-        pytest.skip("the engine identified none of the cars on these trips")
+    assert k is not None, "the engine identified none of the cars on these trips"
     v = client.get(f"/v1/vehicles/car-{k}", headers=phones[k].headers).json()
     short = paper_recording(paper_road(), with_hints=False, noise_sigma_mps2=0.01)
     r = phones[k].upload(short.recording, "short", vehicle_id=f"car-{k}")
