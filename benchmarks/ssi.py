@@ -38,29 +38,13 @@ def sdof_car(f_hz, zeta, seconds, rng, road_psd=2.5e-4):
 
 
 def half_car_trip(seed):
-    """A trip of the project's simulator and its ordinary driving (see tests/engine/test_ssi.py)."""
+    """A trip of the project's simulator and its ordinary driving (shared with the tests)."""
     from app.simulator.halfcar import body_mode
-    from app.simulator.scenario import simulated_trip
+    from app.simulator.scenario import identification_case
 
-    trip = simulated_trip(
-        seed=seed,
-        road_seed=seed,
-        length_m=900.0,
-        road_class="BC"[seed % 2],
-        cruise_speed_mps=(3.0, 5.0, 7.0, 8.0)[seed % 4],
-        n_bumps=3,
-        n_potholes=3,
-    )
-    truth = trip.truth
-    rng = np.random.default_rng(seed)
-    acc = truth.vertical_acceleration_mps2 + rng.normal(0.0, NOISE, truth.t_s.size)
-    fs = (truth.t_s.size - 1) / (truth.t_s[-1] - truth.t_s[0])
-    ordinary = truth.speed_mps > 2.0
-    for f in truth.features:
-        ordinary &= (truth.t_s < f.t_front_s - 3.0) | (truth.t_s > f.t_rear_centre_s + 3.0)
-    delay = truth.wheelbase_m / np.maximum(truth.speed_mps, 0.5)
-    mode = body_mode(truth.car)
-    return acc, fs, ordinary, delay, mode.frequency_hz, mode.damping_ratio
+    case = identification_case(seed, NOISE)
+    mode = body_mode(case.trip.truth.car)
+    return case.acc, case.fs, case.ordinary, case.delay_s, mode.frequency_hz, mode.damping_ratio
 
 
 def row(name, cases, f_tol, z_tol):

@@ -91,7 +91,24 @@ def resample_uniform(t: np.ndarray, values: np.ndarray, fs: float) -> tuple[floa
 
 def _lowpass(x: np.ndarray, fs: float, cutoff_hz: float) -> np.ndarray:
     """Zero-phase second-order Butterworth low-pass with Gustafsson's initial
-    conditions, whose edges settle far faster than padding's at low cut-offs."""
+    conditions, whose edges settle far faster than padding's at low cut-offs.
+
+    A cut-off far below the sample rate is applied at a lower rate (block means
+    of the signal, at least 40 times the cut-off) and interpolated back: the
+    same result to within the block mean's own, negligible, attenuation.
+    """
+    step = int(fs // max(40.0 * cutoff_hz, 1e-9))
+    n = x.shape[0]
+    if step >= 4 and n // step >= 16:
+        m = n // step
+        coarse = x[: m * step].reshape(m, step, *x.shape[1:]).mean(axis=1)
+        b, a = signal.butter(2, cutoff_hz, fs=fs / step)
+        low = signal.filtfilt(b, a, coarse, axis=0, method="gust")
+        centres = (np.arange(m) + 0.5) * step - 0.5
+        idx = np.arange(n)
+        if low.ndim == 1:
+            return np.interp(idx, centres, low)
+        return np.column_stack([np.interp(idx, centres, low[:, j]) for j in range(low.shape[1])])
     b, a = signal.butter(2, cutoff_hz, fs=fs)
     return signal.filtfilt(b, a, x, axis=0, method="gust")
 

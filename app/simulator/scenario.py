@@ -147,3 +147,35 @@ def score(trip: SimulatedTrip, anomalies, radius_m: float = MATCH_RADIUS_M) -> S
                              f.trip_distance_m, anomalies[best] if best is not None else None))
     false = tuple(a for i, a in enumerate(anomalies) if i not in used)
     return Score(tuple(matches), false, len(anomalies))
+
+
+@dataclass(frozen=True, eq=False)
+class IdentificationCase:
+    """A half-car trip's true body acceleration with white noise, for SSI-Cov alone.
+
+    ``ordinary`` marks ordinary driving: faster than 2 m/s and more than 3 s from
+    any feature under either axle; ``delay_s`` is the rear axle's delay
+    (wheelbase / speed) at every sample.
+    """
+
+    acc: np.ndarray
+    fs: float
+    ordinary: np.ndarray
+    delay_s: np.ndarray
+    trip: SimulatedTrip
+
+
+def identification_case(seed: int, noise: float = 0.05) -> IdentificationCase:
+    """The half-car trips that the SSI-Cov tests and ``benchmarks/ssi.py`` share."""
+    trip = simulated_trip(seed=seed, road_seed=seed, length_m=900.0, road_class="BC"[seed % 2],
+                          cruise_speed_mps=(3.0, 5.0, 7.0, 8.0)[seed % 4], n_bumps=3,
+                          n_potholes=3)
+    truth = trip.truth
+    rng = np.random.default_rng(seed)
+    acc = truth.vertical_acceleration_mps2 + rng.normal(0.0, noise, truth.t_s.size)
+    fs = (truth.t_s.size - 1) / (truth.t_s[-1] - truth.t_s[0])
+    ordinary = truth.speed_mps > 2.0
+    for f in truth.features:
+        ordinary &= (truth.t_s < f.t_front_s - 3.0) | (truth.t_s > f.t_rear_centre_s + 3.0)
+    delay = truth.wheelbase_m / np.maximum(truth.speed_mps, 0.5)
+    return IdentificationCase(acc, float(fs), ordinary, delay, trip)

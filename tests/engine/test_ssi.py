@@ -13,6 +13,7 @@ from app.engine.ssi import (
     stabilization_diagram,
     window_covariances,
 )
+from app.simulator.scenario import identification_case
 
 FS = 100.0
 NOISE = 0.05  # m/s^2 of white noise on the phone's acceleration (issue 2)
@@ -253,31 +254,6 @@ def test_non_finite_samples_are_left_out():
 # -- the project's half car ---------------------------------------------------
 
 
-def _half_car_trip(seed):
-    """A simulated trip (random car, ISO 8608 road, bumps, potholes, a driver who
-    slows for them) and its ordinary driving: moving faster than 2 m/s and more
-    than 3 s from any feature under either axle."""
-    from app.simulator.scenario import simulated_trip
-
-    trip = simulated_trip(
-        seed=seed,
-        road_seed=seed,
-        length_m=900.0,
-        road_class="BC"[seed % 2],
-        cruise_speed_mps=(3.0, 5.0, 7.0, 8.0)[seed % 4],
-        n_bumps=3,
-        n_potholes=3,
-    )
-    truth = trip.truth
-    rng = np.random.default_rng(seed)
-    acc = truth.vertical_acceleration_mps2 + rng.normal(0.0, NOISE, truth.t_s.size)
-    fs = (truth.t_s.size - 1) / (truth.t_s[-1] - truth.t_s[0])
-    ordinary = truth.speed_mps > 2.0
-    for f in truth.features:
-        ordinary &= (truth.t_s < f.t_front_s - 3.0) | (truth.t_s > f.t_rear_centre_s + 3.0)
-    return acc, fs, ordinary, truth
-
-
 def test_half_car_trips_give_the_bounce_mode_when_the_axle_echo_is_known():
     # On the project's half car the phone sees bounce and pitch (close together)
     # excited by both axles, the rear one a wheelbase later: the two inputs' comb
@@ -289,10 +265,10 @@ def test_half_car_trips_give_the_bounce_mode_when_the_axle_echo_is_known():
     both = 0
     f_err, z_err = [], []
     for seed in range(11, 17):
-        acc, fs, ordinary, truth = _half_car_trip(seed)
-        delay = truth.wheelbase_m / np.maximum(truth.speed_mps, 0.5)
-        est = identify_body_mode(acc, fs, segments=ordinary, echo_delay_s=delay)
-        bounce = body_mode(truth.car)
+        case = identification_case(seed, NOISE)
+        est = identify_body_mode(case.acc, case.fs, segments=case.ordinary,
+                                 echo_delay_s=case.delay_s)
+        bounce = body_mode(case.trip.truth.car)
         f_err.append(rel_err(est.frequency_hz, bounce.frequency_hz))
         z_err.append(rel_err(est.damping_ratio, bounce.damping_ratio))
         both += f_err[-1] < 0.10 and z_err[-1] < 0.30
