@@ -102,19 +102,3 @@ def odometry(gps_t, lat, lon, speed, accuracy, *, t_start: float, t_end: float,
 def distance_grid(total_m: float, spacing_m: float) -> np.ndarray:
     """The uniform grid ``0, dx, 2 dx, ...`` up to ``total_m``."""
     return np.arange(int(np.floor(total_m / spacing_m)) + 1) * spacing_m
-
-
-def resample_to_distance(
-    t: np.ndarray, values: np.ndarray, odo: Odometry, grid: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Values sampled at times ``t`` onto the distance ``grid``.
-
-    Returns the resampled values (NaN outside this part's span) and the grid's
-    index mask of the covered points.
-    """
-    s = np.interp(t, odo.t, odo.distance_m)
-    covered = (grid >= s[0]) & (grid <= s[-1])
-    out = np.full(grid.size, np.nan)
-    tg = odo.time_at_distance(grid[covered])
-    out[covered] = np.interp(tg, t, values)
-    return out, covered
