@@ -15,26 +15,16 @@ import argparse
 import time
 
 import numpy as np
-from scipy import signal
 
 from app.engine.ssi import IdentificationError, identify_body_mode
+from app.simulator.scenario import sdof_body_acceleration
 
 FS = 100.0
 NOISE = 0.05
 
 
-def sdof_car(f_hz, zeta, seconds, rng, road_psd=2.5e-4):
-    """SDOF car on a road of white vertical velocity (one-sided PSD road_psd), plus noise."""
-    wn = 2 * np.pi * f_hz
-    car = signal.StateSpace(
-        [[0.0, 1.0], [-(wn**2), -2 * zeta * wn]],
-        [[-1.0], [2 * zeta * wn]],
-        [[-(wn**2), -2 * zeta * wn]],
-        [[2 * zeta * wn]],
-    ).to_discrete(1 / FS)
-    n = int(seconds * FS)
-    _, acc, _ = signal.dlsim(car, rng.normal(0.0, np.sqrt(road_psd * FS / 2), n + 1000))
-    return acc[1000:, 0] + rng.normal(0.0, NOISE, n)
+def sdof_car(f_hz, zeta, seconds, rng):
+    return sdof_body_acceleration(f_hz, zeta, seconds, rng, fs=FS, noise=NOISE)
 
 
 def half_car_trip(seed):

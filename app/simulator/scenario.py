@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import signal
 
 from app.engine.results import Anomaly
 from app.simulator.halfcar import QuarterCar, body_mode, random_car
@@ -179,3 +180,26 @@ def identification_case(seed: int, noise: float = 0.05) -> IdentificationCase:
         ordinary &= (truth.t_s < f.t_front_s - 3.0) | (truth.t_s > f.t_rear_centre_s + 3.0)
     delay = truth.wheelbase_m / np.maximum(truth.speed_mps, 0.5)
     return IdentificationCase(acc, float(fs), ordinary, delay, trip)
+
+
+def sdof_body_acceleration(
+    f_hz: float, zeta: float, seconds: float, rng: np.random.Generator, *, fs: float = 100.0,
+    noise: float = 0.05, road_psd: float = 2.5e-4,
+) -> np.ndarray:
+    """Body acceleration of the SDOF car on a road whose vertical velocity is white.
+
+    x'' + 2 zeta wn (x' - y') + wn^2 (x - y) = 0 (the SMND paper, eq. 1), states
+    (x - y, x'), input y' with one-sided PSD ``road_psd`` (m^2/s^2/Hz; 2.5e-4 is
+    an ISO 8608 class B road at about 10 m/s), plus the phone's white noise.
+    """
+    wn = 2 * np.pi * f_hz
+    car = signal.StateSpace(
+        [[0.0, 1.0], [-(wn**2), -2 * zeta * wn]],
+        [[-1.0], [2 * zeta * wn]],
+        [[-(wn**2), -2 * zeta * wn]],
+        [[2 * zeta * wn]],
+    ).to_discrete(1 / fs)
+    n = int(seconds * fs)
+    u = rng.normal(0.0, np.sqrt(road_psd * fs / 2), n + 1000)
+    _, acc, _ = signal.dlsim(car, u)
+    return acc[1000:, 0] + rng.normal(0.0, noise, n)

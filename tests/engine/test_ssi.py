@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-from scipy import signal
 
 from app.engine.ssi import (
     IdentificationError,
@@ -13,30 +12,14 @@ from app.engine.ssi import (
     stabilization_diagram,
     window_covariances,
 )
-from app.simulator.scenario import identification_case
+from app.simulator.scenario import identification_case, sdof_body_acceleration
 
 FS = 100.0
 NOISE = 0.05  # m/s^2 of white noise on the phone's acceleration (issue 2)
 
 
-def sdof_car(f_hz, zeta, seconds, rng, road_psd=2.5e-4):
-    """Body acceleration of the SDOF car on a road whose vertical velocity is white.
-
-    x'' + 2 zeta wn (x' - y') + wn^2 (x - y) = 0 (the SMND paper, eq. 1), states
-    (x - y, x'), input y' with one-sided PSD ``road_psd`` (m^2/s^2/Hz; 2.5e-4 is
-    an ISO 8608 class B road at about 10 m/s), plus the phone's noise.
-    """
-    wn = 2 * np.pi * f_hz
-    car = signal.StateSpace(
-        [[0.0, 1.0], [-(wn**2), -2 * zeta * wn]],
-        [[-1.0], [2 * zeta * wn]],
-        [[-(wn**2), -2 * zeta * wn]],
-        [[2 * zeta * wn]],
-    ).to_discrete(1 / FS)
-    n = int(seconds * FS)
-    u = rng.normal(0.0, np.sqrt(road_psd * FS / 2), n + 1000)
-    _, acc, _ = signal.dlsim(car, u)
-    return acc[1000:, 0] + rng.normal(0.0, NOISE, n)
+def sdof_car(f_hz, zeta, seconds, rng):
+    return sdof_body_acceleration(f_hz, zeta, seconds, rng, fs=FS, noise=NOISE)
 
 
 def rel_err(estimate, truth):
