@@ -333,6 +333,8 @@ class _Fixes:
     sigma: np.ndarray  # per-axis position noise (m)
     e: np.ndarray
     n: np.ndarray
+    speed_sigma: np.ndarray  # Doppler speed noise (m/s)
+    bearing_sigma: np.ndarray  # bearing noise (radians)
 
 
 def _fixes(gps: Gps, cfg: OdometrySettings) -> _Fixes:
@@ -348,7 +350,13 @@ def _fixes(gps: Gps, cfg: OdometrySettings) -> _Fixes:
     acc = np.where(np.isfinite(acc), acc, cfg.default_accuracy_m)
     bearing = np.radians(optional(gps.bearing))
     sigma = np.maximum(acc / cfg.accuracy_sigma_ratio, cfg.min_position_sigma_m)
-    return _Fixes(t, lat, lon, speed, acc, bearing, sigma, np.zeros(t.size), np.zeros(t.size))
+    # a phone's own claim for its speed or bearing only ever widens the noise: a
+    # fix that says its speed is worth +-3 m/s counts for less, one that claims
+    # better than the measured noise counts as the measured noise
+    speed_sigma = np.fmax(optional(gps.speed_accuracy), cfg.speed_sigma_mps)
+    bearing_sigma = np.radians(np.fmax(optional(gps.bearing_accuracy), cfg.bearing_sigma_deg))
+    return _Fixes(t, lat, lon, speed, acc, bearing, sigma, np.zeros(t.size), np.zeros(t.size),
+                  speed_sigma, bearing_sigma)
 
 
 def _screen(f: _Fixes, cfg: OdometrySettings) -> np.ndarray:
@@ -415,7 +423,7 @@ class _Track:
         self.pf: list[np.ndarray] = []
         s = f.speed[k]
         v0 = (cfg.initial_speed_sigma_mps if not np.isfinite(s)
-              else float(np.hypot(s / np.sqrt(2.0), cfg.speed_sigma_mps)))
+              else float(np.hypot(s / np.sqrt(2.0), f.speed_sigma[k])))
         x = np.array([f.e[k], f.n[k], 0.0, 0.0])
         p = np.diag([f.sigma[k] ** 2, f.sigma[k] ** 2, v0**2, v0**2])
         xu, pu = self._velocity_update(x, p, k)
@@ -470,15 +478,16 @@ class _Track:
         s, b = f.speed[k], f.bearing[k]
         if not np.isfinite(s):
             return x, p
+        ss = f.speed_sigma[k]
         if s < cfg.standstill_speed_mps:
             z = np.zeros(2)
-            r = np.eye(2) * cfg.speed_sigma_mps**2
+            r = np.eye(2) * ss**2
         elif np.isfinite(b) and s >= cfg.bearing_min_speed_mps:
             u = np.array([np.sin(b), np.cos(b)])
             w = np.array([u[1], -u[0]])
             z = s * u
-            sb = s * np.radians(cfg.bearing_sigma_deg)
-            r = cfg.speed_sigma_mps**2 * np.outer(u, u) + sb**2 * np.outer(w, w)
+            sb = s * f.bearing_sigma[k]
+            r = ss**2 * np.outer(u, u) + sb**2 * np.outer(w, w)
         else:
             # the speed as the velocity's magnitude, linearised about its direction
             v = x[2:]
@@ -488,7 +497,7 @@ class _Track:
                 return x, p  # the direction is not known yet
             h = np.array([0.0, 0.0, v[0] / speed, v[1] / speed])
             ph = p @ h
-            sm = float(h @ ph) + cfg.speed_sigma_mps**2
+            sm = float(h @ ph) + ss**2
             nu1 = s - speed
             if nu1 * nu1 / sm > cfg.speed_gate_chi2:
                 return x, p
@@ -665,19 +674,21 @@ def _trajectory(tracks: list[_Track], q: float) -> _Trajectory | None:
 # the Doppler speed on its own
 
 
-def _smooth_speed(t: np.ndarray, s: np.ndarray, cfg: OdometrySettings):
+def _smooth_speed(t: np.ndarray, s: np.ndarray, sigma: np.ndarray, cfg: OdometrySettings):
     """Random-walk Kalman filter and RTS smoother of the Doppler speed, with gating.
 
-    Returns the knot times, smoothed speeds and the number of speeds left out.
+    ``sigma`` is each speed's noise (m/s). Returns the knot times, smoothed speeds
+    and the number of speeds left out.
     """
-    q, r = cfg.accel_psd_m2ps3, cfg.speed_sigma_mps**2
+    q = cfg.accel_psd_m2ps3
     keep = np.ones(t.size, dtype=bool)
     xf, pf, xp, pp = (np.zeros(t.size) for _ in range(4))
-    x, p = s[0], r
+    x, p = s[0], sigma[0] ** 2
     xf[0] = xp[0] = x
     pf[0] = pp[0] = p
     last = 0
     for k in range(1, t.size):
+        r = sigma[k] ** 2
         x_pred, p_pred = xf[last], pf[last] + q * (t[k] - t[last])
         nu = s[k] - x_pred
         if nu * nu / (p_pred + r) > cfg.speed_gate_chi2:
@@ -840,7 +851,8 @@ def odometry(gps: Gps, *, t_start: float, t_end: float,
     # the Doppler speed, from every fix whose time can be believed
     with_speed = np.isfinite(f.speed) & ~np.isin(kinds, ("repeated", "late", "invalid"))
     if with_speed.any():
-        ts, ss, speeds_rejected = _smooth_speed(f.t[with_speed], f.speed[with_speed], cfg)
+        ts, ss, speeds_rejected = _smooth_speed(f.t[with_speed], f.speed[with_speed],
+                                                f.speed_sigma[with_speed], cfg)
     else:
         ts, ss, speeds_rejected = np.zeros(0), np.zeros(0), 0
 

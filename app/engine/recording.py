@@ -68,6 +68,11 @@ class Gps:
     horizontal accuracy (m) and bearing (degrees clockwise from north, the
     direction of travel); unknown speed, accuracy or bearing is NaN.
 
+    ``speed_accuracy`` (m/s) and ``bearing_accuracy`` (degrees) are the phone's own
+    one-sigma claims for its speed and bearing (Android's ``speedAccuracy`` and
+    ``bearingAccuracy``, iOS's ``speedAccuracy`` and ``courseAccuracy``), NaN or
+    None where not known.
+
     Speed is the receiver's own (Doppler) speed where the phone reports one;
     ``None``, NaN or a negative value in a source means it was not known.
     """
@@ -78,6 +83,8 @@ class Gps:
     speed: np.ndarray
     accuracy: np.ndarray
     bearing: np.ndarray | None = None
+    speed_accuracy: np.ndarray | None = None
+    bearing_accuracy: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -129,12 +136,14 @@ def make_recording(
     gyroscope_t=None,
     gyroscope_xyz=None,
     vehicle: VehicleHints | None = None,
+    speed_accuracy=None,
+    bearing_accuracy=None,
 ) -> Recording:
     """Build a :class:`Recording` from array-likes and check it.
 
-    ``speed``, ``accuracy`` and ``bearing`` may be None or hold NaN (None entries
-    are read as NaN); the gyroscope is given by ``gyroscope_t`` and
-    ``gyroscope_xyz`` together, or not at all.
+    ``speed``, ``accuracy``, ``bearing``, ``speed_accuracy`` and ``bearing_accuracy``
+    may be None or hold NaN (None entries are read as NaN); the gyroscope is given by
+    ``gyroscope_t`` and ``gyroscope_xyz`` together, or not at all.
     Raises :class:`RecordingError` naming the first thing that is wrong.
     """
     t = _array(t, "accelerometer.t")
@@ -155,6 +164,10 @@ def make_recording(
     speed = optional(speed, "location.speed")
     accuracy = optional(accuracy, "location.accuracy")
     bearing = None if bearing is None else optional(bearing, "location.bearing")
+    speed_accuracy = (None if speed_accuracy is None
+                      else optional(speed_accuracy, "location.speed_accuracy"))
+    bearing_accuracy = (None if bearing_accuracy is None
+                        else optional(bearing_accuracy, "location.bearing_accuracy"))
     grav = None if gravity is None else _array(gravity, "accelerometer.gravity", 2)
     if (gyroscope_t is None) != (gyroscope_xyz is None):
         raise RecordingError(
@@ -167,7 +180,7 @@ def make_recording(
         )
     rec = Recording(
         Accelerometer(t, xyz, grav),
-        Gps(gps_t, lat, lon, speed, accuracy, bearing),
+        Gps(gps_t, lat, lon, speed, accuracy, bearing, speed_accuracy, bearing_accuracy),
         vehicle or VehicleHints(),
         gyro,
     )
@@ -245,7 +258,14 @@ def validate(rec: Recording) -> None:
         )
     if gps.bearing is not None and np.any(np.isinf(gps.bearing)):
         raise RecordingError("location.bearing holds infinite values.", "location.bearing")
-    for name, a in (("location.speed", gps.speed), ("location.accuracy", gps.accuracy)):
+    claims = [(name, a) for name, a in (("location.speed_accuracy", gps.speed_accuracy),
+                                        ("location.bearing_accuracy", gps.bearing_accuracy))
+              if a is not None]
+    for name, a in claims:
+        if a.shape != (n,):
+            raise RecordingError(f"{name} has {a.size} values but location.t has {n}.", name)
+    for name, a in (("location.speed", gps.speed), ("location.accuracy", gps.accuracy),
+                    *claims):
         if np.any(np.isinf(a)):
             raise RecordingError(f"{name} holds infinite values.", name)
         if np.any(a[np.isfinite(a)] < 0):

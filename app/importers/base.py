@@ -135,6 +135,8 @@ def build_recording(
     vehicle: VehicleHints | None,
     bearing: np.ndarray | None = None,
     gyroscope: tuple[np.ndarray, np.ndarray] | None = None,
+    speed_accuracy: np.ndarray | None = None,
+    bearing_accuracy: np.ndarray | None = None,
 ) -> Recording:
     """``make_recording``, with its :class:`RecordingError` turned into ``UploadError(422)``.
 
@@ -151,6 +153,8 @@ def build_recording(
             speed=speed,
             accuracy=accuracy,
             bearing=bearing,
+            speed_accuracy=speed_accuracy,
+            bearing_accuracy=bearing_accuracy,
             gyroscope_t=None if gyroscope is None else gyroscope[0],
             gyroscope_xyz=None if gyroscope is None else gyroscope[1],
             vehicle=vehicle,
@@ -160,15 +164,27 @@ def build_recording(
 
 
 def clean_series(
-    t: np.ndarray, *columns: np.ndarray
+    t: np.ndarray, *columns: np.ndarray, prefer: np.ndarray | None = None
 ) -> tuple[np.ndarray, tuple[np.ndarray, ...], int]:
-    """Sort samples by time and drop repeated times (the first one is kept).
+    """Sort samples by time and keep one sample per time.
 
     Phone apps sometimes write a sample twice or slightly out of order (buffered
-    sensor events). Returns the times, the columns in the same order, and how many
-    samples were dropped.
+    sensor events). Of the rows that share a time, the one with the smallest
+    ``prefer`` is kept (a GPS fix's claimed accuracy: a network fall-back written
+    under the time of the GPS fix beside it must not replace it), the first one in
+    the file where ``prefer`` is not given or ties (NaN counts as the largest).
+    Returns the times, the columns in the same order, and how many samples were
+    dropped.
+
+    Examples
+    --------
+    >>> t, (acc,), dropped = clean_series(np.array([2.0, 1.0, 2.0]), np.array([65.0, 5.0, 4.0]),
+    ...                                   prefer=np.array([65.0, 5.0, 4.0]))
+    >>> t.tolist(), acc.tolist(), dropped
+    ([1.0, 2.0], [5.0, 4.0], 1)
     """
-    order = np.argsort(t, kind="stable")
+    rank = np.zeros(t.size) if prefer is None else np.where(np.isnan(prefer), np.inf, prefer)
+    order = np.lexsort((np.arange(t.size), rank, t))
     t = t[order]
     keep = np.ones(t.size, dtype=bool)
     if t.size > 1:
@@ -209,6 +225,8 @@ class Fixes(NamedTuple):
     accuracy: np.ndarray
     bearing: np.ndarray
     notes: list[str]
+    speed_accuracy: np.ndarray
+    bearing_accuracy: np.ndarray
 
 
 def gps_fixes(
@@ -220,13 +238,16 @@ def gps_fixes(
     bearing: np.ndarray | None = None,
     *,
     where: str,
+    speed_accuracy: np.ndarray | None = None,
+    bearing_accuracy: np.ndarray | None = None,
 ) -> Fixes:
     """Keep the rows that are a GPS fix; reject a recording whose GPS never has one.
 
     A fix is a row with a finite time, a latitude in -90..90 and a longitude in
     -180..180 that is not exactly (0, 0) (what a phone writes before its first fix).
-    Negative speeds and accuracies, and bearings outside 0..360, are not known (NaN);
-    without a bearing column every bearing is NaN.
+    Negative speeds and accuracies (of the position, the speed and the bearing), and
+    bearings outside 0..360, are not known (NaN); a column that is not given is not
+    known throughout. Of two fixes at the same time the more accurate is kept.
     """
     notes: list[str] = []
     if t.size == 0:
@@ -235,8 +256,10 @@ def gps_fixes(
             status_code=422,
             field="location",
         )
-    if bearing is None:
-        bearing = np.full(t.size, np.nan)
+    unknown = np.full(t.size, np.nan)
+    bearing = unknown if bearing is None else bearing
+    speed_accuracy = unknown if speed_accuracy is None else speed_accuracy
+    bearing_accuracy = unknown if bearing_accuracy is None else bearing_accuracy
     ok = (
         np.isfinite(t)
         & np.isfinite(lat)
@@ -256,17 +279,25 @@ def gps_fixes(
         notes.append(
             f"{int((~ok).sum())} of the {t.size} rows of {where} had no position and were left out."
         )
-    t, (lat, lon, speed, accuracy, bearing), dropped = clean_series(
-        t[ok],
-        lat[ok],
-        lon[ok],
-        unknown_to_nan(speed[ok]),
-        unknown_to_nan(accuracy[ok]),
-        bearing_or_nan(bearing[ok]),
+    accuracy = unknown_to_nan(accuracy[ok])
+    t, (lat, lon, speed, accuracy, bearing, speed_accuracy, bearing_accuracy), dropped = (
+        clean_series(
+            t[ok],
+            lat[ok],
+            lon[ok],
+            unknown_to_nan(speed[ok]),
+            accuracy,
+            bearing_or_nan(bearing[ok]),
+            unknown_to_nan(speed_accuracy[ok]),
+            unknown_to_nan(bearing_accuracy[ok]),
+            prefer=accuracy,
+        )
     )
     if dropped:
-        notes.append(f"{dropped} repeated GPS fixes in {where} were left out.")
-    return Fixes(t, lat, lon, speed, accuracy, bearing, notes)
+        notes.append(
+            f"{dropped} GPS fixes in {where} repeated another's time; the more accurate was kept."
+        )
+    return Fixes(t, lat, lon, speed, accuracy, bearing, notes, speed_accuracy, bearing_accuracy)
 
 
 #: How far (s) the nearest gravity sample may be from an accelerometer sample.

@@ -7,12 +7,13 @@
      "accelerometer": {"t": [...], "x": [...], "y": [...], "z": [...]},
      "gyroscope": {"t": [...], "x": [...], "y": [...], "z": [...]},
      "location": {"t": [...], "lat": [...], "lon": [...], "speed": [...], "accuracy": [...],
-                  "bearing": [...]}}
+                  "bearing": [...], "speed_accuracy": [...], "bearing_accuracy": [...]}}
 
 Times are Unix seconds, acceleration m/s^2 in the phone's frame with gravity
 included (Android's axes: a phone lying flat at rest reads +9.81 on z); speed (m/s),
-accuracy (m) and bearing (degrees clockwise from north, 0 to 360) may be left out
-or hold nulls. The gyroscope may be left out; when given it is the rotation rate
+accuracy (m), bearing (degrees clockwise from north, 0 to 360) and the phone's own
+one-sigma accuracy of its speed (m/s) and bearing (degrees) may be left out or hold
+nulls. The gyroscope may be left out; when given it is the rotation rate
 in rad/s about the phone's x, y and z axes (right-handed, the axes of the
 acceleration), at its own times on the accelerometer's clock and at any rate.
 """
@@ -89,6 +90,8 @@ class NativeGyroscope(_ThreeAxes):
 
 class NativeLocation(BaseModel):
     model_config = ConfigDict(extra="forbid")
+    #: the phone's own accuracy claims for its speed and bearing
+    CLAIMS: ClassVar[tuple[str, ...]] = ("speed_accuracy", "bearing_accuracy")
 
     t: list[float]
     lat: list[float]
@@ -96,6 +99,8 @@ class NativeLocation(BaseModel):
     speed: list[float | None] | None = None
     accuracy: list[float | None] | None = None
     bearing: list[float | None] | None = None
+    speed_accuracy: list[float | None] | None = None
+    bearing_accuracy: list[float | None] | None = None
 
     @field_validator("lat")
     @classmethod
@@ -121,11 +126,11 @@ class NativeLocation(BaseModel):
         if n == 0:  # the root of every other mismatch: say that first
             raise ValueError("location.t is empty: the recording has no GPS fix")
         _finite(self.t, "location.t")
-        for name in ("lat", "lon", "speed", "accuracy", "bearing"):
+        for name in ("lat", "lon", "speed", "accuracy", "bearing", *self.CLAIMS):
             values = getattr(self, name)
             if values is not None and len(values) != n:
                 raise ValueError(f"location.{name} has {len(values)} values but location.t has {n}")
-        for name in ("speed", "accuracy"):
+        for name in ("speed", "accuracy", *self.CLAIMS):
             values = getattr(self, name)
             if values is not None:
                 for i, v in enumerate(values):
@@ -167,6 +172,8 @@ def to_recording(trip: NativeTrip) -> Recording:
         speed=loc.speed,
         accuracy=loc.accuracy,
         bearing=loc.bearing,
+        speed_accuracy=loc.speed_accuracy,
+        bearing_accuracy=loc.bearing_accuracy,
         gyroscope_t=None if gyro is None else gyro.t,
         gyroscope_xyz=None if gyro is None else np.column_stack((gyro.x, gyro.y, gyro.z)),
         vehicle=VehicleHints(
@@ -200,8 +207,9 @@ def from_recording(rec: Recording, *, client_trip_id: str, vehicle_id: str | Non
             "accuracy": nullable(gps.accuracy),
         },
     }
-    if gps.bearing is not None:
-        body["location"]["bearing"] = nullable(gps.bearing)
+    for name in ("bearing", *NativeLocation.CLAIMS):
+        if getattr(gps, name) is not None:
+            body["location"][name] = nullable(getattr(gps, name))
     if rec.gyroscope is not None:
         gyro = rec.gyroscope
         body["gyroscope"] = {

@@ -48,8 +48,10 @@ CROSSPLATFORM.md, as far as they go):
   ``bearing`` (degrees from north, 0 to 360), ``horizontalAccuracy`` (m),
   ``verticalAccuracy``, ``speedAccuracy``, ``bearingAccuracy`` (iOS also
   ``altitudeAboveMeanSeaLevel``); a negative value or an empty cell means "not
-  known". pavetrace reads the position, speed, horizontal accuracy and bearing;
-  a column that is missing is not known throughout.
+  known". pavetrace reads the position, speed, horizontal accuracy, bearing, and
+  the speed's and the bearing's accuracy (which widen the odometry's noise for
+  that fix); a column that is missing is not known throughout. Of two rows at the
+  same time the one with the better horizontal accuracy is kept.
 - The sensors run at their own rates: gravity is linearly interpolated onto the
   accelerometer's times.
 
@@ -335,6 +337,8 @@ def assemble(
     ispeed = loc.find("speed")
     iacc = loc.find("horizontalAccuracy")
     ibear = loc.find("bearing")
+    ispeed_acc = loc.find("speedAccuracy")
+    ibear_acc = loc.find("bearingAccuracy")
     if loc.n_rows == 0:
         raise UploadError(
             f"The recording's GPS never has a fix: {loc.name} has no rows.", field="location"
@@ -348,14 +352,13 @@ def assemble(
         return loc.numbers(index, allow_missing=True) if index is not None else np.full(n, np.nan)
 
     fixes = gps_fixes(
-        gps_t, lat, lon, optional(ispeed), optional(iacc), optional(ibear), where=loc.name
+        gps_t, lat, lon, optional(ispeed), optional(iacc), optional(ibear), where=loc.name,
+        speed_accuracy=optional(ispeed_acc), bearing_accuracy=optional(ibear_acc),
     )
-    used = (
-        ["time", "latitude", "longitude"]
-        + (["speed"] if ispeed is not None else [])
-        + (["horizontalAccuracy"] if iacc is not None else [])
-        + (["bearing"] if ibear is not None else [])
-    )
+    columns = {"speed": ispeed, "horizontalAccuracy": iacc, "bearing": ibear,
+               "speedAccuracy": ispeed_acc, "bearingAccuracy": ibear_acc}
+    used = ["time", "latitude", "longitude"] + [
+        name for name, index in columns.items() if index is not None]
     notes.append(
         f"GPS from {loc.name}, columns {', '.join(used)}; negative or empty values read as "
         "not known."
@@ -372,6 +375,8 @@ def assemble(
         speed=fixes.speed,
         accuracy=fixes.accuracy,
         bearing=fixes.bearing,
+        speed_accuracy=fixes.speed_accuracy,
+        bearing_accuracy=fixes.bearing_accuracy,
         gyroscope=gyro,
         vehicle=vehicle,
     )

@@ -179,11 +179,14 @@ def _sensorlogger_sensors(
 
     n = gt.size
     unknown = lambda a: np.where(np.isfinite(a), a, -1.0)  # noqa: E731
+    # the speed's accuracy the recording carries, else 0.5 m/s wherever there is a speed
+    speed_accuracy = (rec.gps.speed_accuracy if gps_log is None and rec.gps.speed_accuracy
+                      is not None else np.where(np.isfinite(gspeed), 0.5, np.nan))
     loc_cols = {
         "time": [str(int(round(x * 1e9))) for x in gt],
         "seconds_elapsed": _fmt(gt - t0, ".9f"),
         "bearingAccuracy": ["-1"] * n if platform == "android" else ["0"] * n,
-        "speedAccuracy": _fmt(np.where(np.isfinite(gspeed), 0.5, -1.0), ".3f"),
+        "speedAccuracy": _fmt(unknown(speed_accuracy), ".3f"),
         "verticalAccuracy": ["4.0"] * n,
         "horizontalAccuracy": _fmt(unknown(gacc), ".6g"),
         "speed": _fmt(unknown(gspeed), ".6g"),

@@ -22,7 +22,8 @@ exports of city drives, Android phones; the README's "A real drive" shows one):
 
 The file rows (:class:`GpsLog`) are what an export writes. The recording holds what
 an importer makes of them: the rows sorted by time, a repeated time kept once (the
-first row), as :func:`app.importers.base.clean_series` does.
+row with the best claimed accuracy, the first of equals), as
+:func:`app.importers.base.clean_series` does.
 """
 
 from __future__ import annotations
@@ -127,11 +128,13 @@ class GpsLog:
     fault: np.ndarray
 
     def as_recorded(self) -> tuple[np.ndarray, ...]:
-        """The rows an importer keeps: sorted by time (stable), a repeated time kept once.
+        """The rows an importer keeps: sorted by time, a repeated time kept once (its
+        most accurate row, the first of equals).
 
         Returns ``(t, lat, lon, speed, accuracy, bearing, fault)``.
         """
-        order = np.argsort(self.t, kind="stable")
+        rank = np.where(np.isnan(self.accuracy), np.inf, self.accuracy)
+        order = np.lexsort((np.arange(self.t.size), rank, self.t))
         t = self.t[order]
         keep = np.ones(t.size, dtype=bool)
         keep[1:] = np.diff(t) > 0

@@ -8,6 +8,7 @@ carries 0.2 m/s of white noise.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass
 
@@ -481,3 +482,18 @@ def test_a_lone_fix_is_not_stretched_into_a_trip():
     settings = OdometrySettings()
     assert o.distance_m[-1] <= 10.0 * settings.max_extrapolation_s + 1.0
     assert not o.trusted_at(np.array([50.0]))[0]
+
+
+def test_a_speed_the_phone_itself_doubts_counts_for_less(truth):
+    """Four seconds of Doppler speed 3 m/s too high, which the phone says are worth
+    +-5 m/s (Android's speedAccuracy): the claim keeps most of the error out of the
+    distance; without it the error goes in whole."""
+    fixes = _clean_fixes(truth, seed=71)
+    clean = odometry(_gps(fixes), t_start=0.0, t_end=truth.t[-1]).distance_m[-1]
+    burst = (fixes["t"] > 150.0) & (fixes["t"] < 154.0)
+    fixes["speed"] = np.where(burst, fixes["speed"] + 3.0, fixes["speed"])
+    doubted = dataclasses.replace(_gps(fixes), speed_accuracy=np.where(burst, 5.0, 0.4))
+    believed = odometry(_gps(fixes), t_start=0.0, t_end=truth.t[-1]).distance_m[-1]
+    weighed = odometry(doubted, t_start=0.0, t_end=truth.t[-1]).distance_m[-1]
+    assert believed - clean > 8.0  # the four seconds' 12 m, less the smoother's share
+    assert abs(weighed - clean) < 0.3 * (believed - clean)

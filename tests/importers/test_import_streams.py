@@ -615,7 +615,34 @@ def test_gps_rows_as_the_phone_wrote_them_come_back_sorted_once_each(turning, wr
     np.testing.assert_allclose(r.accuracy, accuracy, rtol=0, atol=1e-3)
     np.testing.assert_allclose(r.bearing, bearing_kept, rtol=0, atol=1e-3)
     assert np.isnan(r.speed[25:28]).all()
-    assert any("2 repeated GPS fixes" in n for n in got.notes)
+    assert any("2 GPS fixes" in n and "repeated another's time" in n for n in got.notes)
+
+
+@pytest.mark.parametrize(
+    "writer",
+    [
+        lambda r, log: export.sensorlogger_zip(r, platform="android", gps_log=log),
+        lambda r, log: export.phyphox_zip(r, gps_log=log),
+    ],
+    ids=["sensorlogger", "phyphox"],
+)
+def test_of_two_gps_rows_at_one_time_the_more_accurate_is_kept(turning, writer):
+    """A network fall-back written under the time of a GPS fix, before it in the file."""
+    rec, _ = turning
+    gps = rec.gps
+    rows = np.concatenate([np.arange(30), [30, 30], np.arange(31, gps.t.size)])
+    first_of_pair = np.zeros(rows.size, bool)
+    first_of_pair[30] = True
+    log = GpsLog(
+        t=gps.t[rows], lat=np.where(first_of_pair, gps.lat[rows] + 0.005, gps.lat[rows]),
+        lon=gps.lon[rows], speed=np.where(first_of_pair, np.nan, gps.speed[rows]),
+        accuracy=np.where(first_of_pair, 65.0, gps.accuracy[rows]),
+        bearing=np.full(rows.size, np.nan), fault=np.where(first_of_pair, "network", ""),
+    )
+    r = load_upload(writer(rec, log), content_type=ZIP).recording.gps
+    assert r.t.size == gps.t.size
+    np.testing.assert_allclose(r.lat, gps.lat, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(r.accuracy, gps.accuracy, rtol=0, atol=1e-3)
 
 
 def test_native_json_with_an_empty_location_says_it_has_no_gps_fix(turning):
@@ -627,3 +654,20 @@ def test_native_json_with_an_empty_location_says_it_has_no_gps_fix(turning):
         load_upload(json.dumps(body).encode(), content_type=JSON)
     assert (info.value.status_code, info.value.field) == (422, "location.t")
     assert "no GPS fix" in str(info.value)
+
+
+def test_the_phones_speed_and_bearing_accuracy_come_through(turning):
+    """Sensor Logger's speedAccuracy and bearingAccuracy, and the native JSON's own."""
+    rec, _ = turning
+    n = rec.gps.t.size
+    claims = {"speed_accuracy": np.linspace(0.2, 4.0, n),
+              "bearing_accuracy": np.linspace(1.0, 40.0, n)}
+    with_claims = dataclasses.replace(rec, gps=dataclasses.replace(rec.gps, **claims))
+    sl = load_upload(export.sensorlogger_zip(with_claims, platform="android"),
+                     content_type=ZIP).recording.gps
+    np.testing.assert_allclose(sl.speed_accuracy, claims["speed_accuracy"], rtol=0, atol=1e-3)
+    assert np.isnan(sl.bearing_accuracy).all()  # the export writes -1: not known
+    body = from_recording(with_claims, client_trip_id="claims")
+    native = load_upload(json.dumps(body).encode(), content_type="application/json").recording.gps
+    for name, values in claims.items():
+        np.testing.assert_allclose(getattr(native, name), values, rtol=0, atol=1e-3)
