@@ -28,6 +28,7 @@ import numpy as np
 from scipy import ndimage
 
 from app.engine.detect import baseline
+from app.engine.robust import robust_sigma
 
 #: Wiener regularisation of the echo's inverse, relative to the smallest
 #: |H|^2 = ((1 - r) / (1 + r))^2 of the kernel: the inverse is exact but for a
@@ -70,15 +71,13 @@ def local_residual(profile: np.ndarray, spacing_m: float) -> np.ndarray:
     return np.where(finite, profile - baseline(profile, spacing_m), 0.0)
 
 
-def _robust_sigma(x: np.ndarray) -> float:
-    x = x[x != 0.0]
-    if x.size == 0:
-        return 0.0
-    return float(1.4826 * np.median(np.abs(x - np.median(x))))
+def _residual_sigma(r: np.ndarray) -> float:
+    """The robust sigma of a :func:`local_residual`, its gaps (zeros) left out."""
+    return robust_sigma(r[r != 0.0])
 
 
 def _strong_mask(r: np.ndarray, spacing_m: float, k: float, reach_m: float) -> np.ndarray:
-    sigma = _robust_sigma(r)
+    sigma = _residual_sigma(r)
     strong = np.abs(r) > max(k * sigma, 0.01)
     reach = int(round(reach_m / spacing_m))
     return ndimage.binary_dilation(strong, iterations=max(1, reach)) if strong.any() else strong
@@ -223,7 +222,7 @@ def _vertex(x: np.ndarray, y: np.ndarray, i: int) -> float:
 def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, list[int]]:
     """Median of Peak2/Peak1 over strong features whose echo sits one lag later,
     and where those features are."""
-    sigma = _robust_sigma(r)
+    sigma = _residual_sigma(r)
     thr = max(5.0 * sigma, 0.01)
     a = np.abs(r)
     half = max(1, int(round(0.5 * lag_m / spacing_m)))
