@@ -3,7 +3,12 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Literal
 
-from pydantic import BaseModel, Field
+from pydantic import AliasChoices, BaseModel, Field
+
+from app.engine.vehicle import VehicleSettings
+
+#: The typical car and the two-axle factor, as the engine has them.
+_CAR = VehicleSettings()
 
 
 class TripAccepted(BaseModel):
@@ -17,17 +22,41 @@ class LatLon(BaseModel):
 
 
 class TripVehicle(BaseModel):
-    id: str | None
-    natural_frequency_hz: float | None
-    damping_ratio: float | None
-    wheelbase_m: float | None
+    """The car as this trip saw it: what the engine ran with (``*_used``) and what the trip
+    identified on its own (``identified_*``). A vehicle (``GET /v1/vehicles/{id}``) keeps the
+    median of the identified figures of its trips, which is the prior of its next trips and
+    so none of the used ones (docs/method.md, 'The spread, the prior and the weighing')."""
+
+    # The stored results name the used figures natural_frequency_hz and damping_ratio (the
+    # engine's names); the API names them for what they are.
+    id: str | None = Field(description="The vehicle id the device chose; null when the upload "
+                           "named none")
+    frequency_used_hz: float | None = Field(
+        validation_alias=AliasChoices("frequency_used_hz", "natural_frequency_hz"),
+        description="Body-bounce frequency (Hz) the engine ran with on this trip. source trip: "
+        "identified_frequency_hz weighed by its spread against the prior (the vehicle's "
+        "identified_frequency_median_hz as it was when this trip was processed, else a typical "
+        f"car's {_CAR.default_frequency_hz} Hz); source vehicle or default: that prior itself. "
+        f"SMND runs at {_CAR.two_axle_frequency_factor} times it when the car has a wheelbase "
+        "(given, or found from the rear axle's echo)")
+    damping_ratio_used: float | None = Field(
+        validation_alias=AliasChoices("damping_ratio_used", "damping_ratio"),
+        description="Damping ratio the engine ran with, found as frequency_used_hz (a typical "
+        f"car's is {_CAR.default_damping_ratio})")
+    wheelbase_m: float | None = Field(
+        description="Wheelbase (m) the engine ran with: the one the upload or the vehicle gave, "
+        "else the one found from the rear axle's echo; null when none was given or found")
     source: Literal["trip", "vehicle", "default"] = Field(
-        description="trip: identified on this trip; vehicle: the vehicle's earlier trips; "
-        "default: a typical car")
+        description="Where the used figures come from. trip: identified on this trip and weighed "
+        "against the prior; vehicle: the vehicle's earlier trips (this one did not identify the "
+        "car on its own; its warnings say why); default: a typical car")
     identified_frequency_hz: float | None = Field(
-        default=None, description="this trip's own SSI-Cov estimate, before it was weighed "
-        "against the vehicle's prior (null when the trip did not identify the car)")
-    identified_damping_ratio: float | None = None
+        default=None, description="This trip's own SSI-Cov estimate of the body-bounce "
+        "frequency (Hz), before it was weighed against the prior: what the vehicle's median is "
+        "taken over. Null when the trip did not identify the car")
+    identified_damping_ratio: float | None = Field(
+        default=None, description="This trip's own SSI-Cov estimate of the damping ratio, as "
+        "identified_frequency_hz")
 
 
 class TripAnomaly(BaseModel):

@@ -189,13 +189,14 @@ def test_vehicles_keep_their_parameters_and_lend_them_to_short_trips(crowd):
         # the median of the trips' own estimates (not of the ones weighed against the prior)
         identified = [t["vehicle"]["identified_frequency_hz"] for d, t in results
                       if d.car == k and t["vehicle"]["source"] == "trip"]
-        assert v["trips"] == len(identified)
+        assert v["identified_trips"] == len(identified)
         if identified:
-            np.testing.assert_allclose(v["natural_frequency_hz"], np.median(identified),
-                                       rtol=1e-3)
+            np.testing.assert_allclose(v["identified_frequency_median_hz"],
+                                       np.median(identified), rtol=1e-3)
     # a 17 s trip is too short to identify the car: it gets the vehicle's (or a default)
     k = next((k for k in range(N_CARS)
-              if client.get(f"/v1/vehicles/car-{k}", headers=phones[k].headers).json()["trips"]),
+              if client.get(f"/v1/vehicles/car-{k}",
+                            headers=phones[k].headers).json()["identified_trips"]),
              None)
     assert k is not None, "the engine identified none of the cars on these trips"
     v = client.get(f"/v1/vehicles/car-{k}", headers=phones[k].headers).json()
@@ -204,8 +205,8 @@ def test_vehicles_keep_their_parameters_and_lend_them_to_short_trips(crowd):
     trip = phones[k].wait(r.json()["trip_id"], timeout=120)
     assert trip["status"] == "done", trip["error"]
     if trip["vehicle"]["source"] == "vehicle":
-        np.testing.assert_allclose(trip["vehicle"]["natural_frequency_hz"],
-                                   v["natural_frequency_hz"], rtol=1e-3)
+        np.testing.assert_allclose(trip["vehicle"]["frequency_used_hz"],
+                                   v["identified_frequency_median_hz"], rtol=1e-3)
     else:  # the engine found the car on its own after all
         assert trip["vehicle"]["source"] == "trip"
 
