@@ -16,6 +16,12 @@ router = APIRouter(prefix="/v1/anomalies", tags=["anomalies"])
 GEOJSON = "application/geo+json"
 
 
+class GeoJSONResponse(JSONResponse):
+    """JSON as GeoJSON (RFC 7946): the answers and the OpenAPI document say application/geo+json."""
+
+    media_type = GEOJSON
+
+
 def own_url(request: Request, settings: Settings) -> URL:
     """The request's URL for links in the answer: under PAVETRACE_PUBLIC_BASE_URL when it is
     set, else relative (``/v1/anomalies?...``); never from the request's Host header, which
@@ -30,9 +36,9 @@ def own_url(request: Request, settings: Settings) -> URL:
     return URL(settings.public_base_url + path + (f"?{query}" if query else ""))
 
 
-@router.get("", response_model=AnomalyCollection, response_class=JSONResponse,
-            responses={200: {"content": {GEOJSON: {}}},
-                       422: error_response("A query parameter is wrong (bbox, limit...)")})
+@router.get("", response_model=AnomalyCollection, response_class=GeoJSONResponse,
+            responses={422: error_response("A query parameter is wrong (bbox, type, limit, "
+                                           "offset, min_observations)")})
 def list_anomalies(
     request: Request,
     session: SessionDep,
@@ -43,7 +49,7 @@ def list_anomalies(
     min_observations: Annotated[int | None, Query(ge=1, le=1_000_000)] = None,
     limit: Annotated[int, Query(ge=1, le=10_000)] = 100,
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
-) -> JSONResponse:
+) -> GeoJSONResponse:
     """The public road anomalies in a bounding box, as a GeoJSON FeatureCollection."""
     box = service.parse_bbox(bbox, settings)
     rows, matched = service.query_anomalies(session=session, bbox=box, type_=type,
@@ -56,15 +62,14 @@ def list_anomalies(
         links.append({"href": str(nxt), "rel": "next", "type": GEOJSON})
     body = {"type": "FeatureCollection", "features": [feature(a) for a in rows],
             "numberMatched": matched, "numberReturned": len(rows), "links": links}
-    return JSONResponse(body, media_type=GEOJSON)
+    return GeoJSONResponse(body)
 
 
-@router.get("/{anomaly_id}", response_model=AnomalyFeature, response_class=JSONResponse,
-            responses={200: {"content": {GEOJSON: {}}},
-                       404: error_response("There is no such anomaly")})
+@router.get("/{anomaly_id}", response_model=AnomalyFeature, response_class=GeoJSONResponse,
+            responses={404: error_response("There is no such anomaly"),
+                       422: error_response("anomaly_id is not a whole number from 1 to 2^62")})
 def read_anomaly(
     session: SessionDep, anomaly_id: Annotated[int, Path(ge=1, le=2**62)]
-) -> JSONResponse:
+) -> GeoJSONResponse:
     """One anomaly as a GeoJSON Feature."""
-    return JSONResponse(feature(service.get_anomaly(session=session, anomaly_id=anomaly_id)),
-                        media_type=GEOJSON)
+    return GeoJSONResponse(feature(service.get_anomaly(session=session, anomaly_id=anomaly_id)))

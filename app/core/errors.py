@@ -7,7 +7,7 @@ import logging
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
-from pydantic import BaseModel, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 log = logging.getLogger(__name__)
@@ -64,17 +64,54 @@ class ServiceUnavailable(ServiceError):
         super().__init__(detail, field=field, headers={"Retry-After": str(int(retry_after_s))})
 
 
+class FieldError(BaseModel):
+    """One thing wrong in a request, when more than one is."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    field: str | None = Field(description="The field, query parameter or header at fault "
+                              "(null when the request as a whole is)")
+    message: str = Field(description="What is wrong with it")
+
+
 class ErrorOut(BaseModel):
-    """Every error the service answers (4xx and 5xx)."""
+    """Every error the service answers (4xx and 5xx): one sentence, and the field at fault."""
+
+    model_config = ConfigDict(extra="forbid")
 
     detail: str = Field(description="One sentence saying what is wrong and what to do")
     field: str | None = Field(default=None, description="The field, query parameter or header "
-                              "at fault, when there is one")
+                              "at fault, when there is one (absent otherwise)")
+    errors: list[FieldError] | None = Field(
+        default=None, description="Every field at fault, when more than one is (absent "
+        "otherwise); detail names the first")
 
 
 def error_response(description: str, **extra) -> dict:
     """An entry of a route's OpenAPI ``responses``: the error model and what it means."""
     return {"model": ErrorOut, "description": description, **extra}
+
+
+#: The headers some errors carry, as OpenAPI response headers.
+WWW_AUTHENTICATE = {"WWW-Authenticate": {
+    "description": "Bearer: the scheme the token must be sent with", "required": True,
+    "schema": {"type": "string"}}}
+RETRY_AFTER = {"Retry-After": {
+    "description": "Seconds to wait before sending the request again", "required": True,
+    "schema": {"type": "integer", "minimum": 1}}}
+
+#: 401 of the routes that need a device's token (app.core.deps.current_device).
+UNAUTHORIZED = {401: error_response(
+    "No Authorization: Bearer token, or not a valid one", headers=WWW_AUTHENTICATE)}
+
+#: What every route may answer, whatever it does: the middleware (app.core.middleware)
+#: refuses a request before any route sees it, and a bug is a 500.
+EVERY_ROUTE = {
+    400: error_response("The Host header names no host this service answers to "
+                        "(PAVETRACE_ALLOWED_HOSTS), or Content-Length is not a number"),
+    413: error_response("The request's Content-Length is over PAVETRACE_MAX_BODY_BYTES"),
+    500: error_response("A bug in the service; it has been logged"),
+}
 
 
 #: What FastAPI says when a JSON body cannot be parsed for another reason than bad syntax

@@ -8,7 +8,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from app.core.deps import CurrentDevice, RuntimeDep, SessionDep
-from app.core.errors import error_response
+from app.core.errors import RETRY_AFTER, UNAUTHORIZED, error_response
 from app.trips import service
 from app.trips.schemas import ProfileOut, TripAccepted, TripOut
 
@@ -31,19 +31,30 @@ _UPLOAD_BODY = {
     }
 }
 
+#: Where the trip can be read (GET /v1/trips/{trip_id}).
+_LOCATION = {"Location": {"description": "The trip's URL: /v1/trips/{trip_id}", "required": True,
+                          "schema": {"type": "string"}}}
+
 _UPLOAD_RESPONSES = {
-    200: {"model": TripAccepted,
+    202: {"description": "Stored raw; it is processed in the background", "headers": _LOCATION},
+    200: {"model": TripAccepted, "headers": _LOCATION,
           "description": "A retry: this client_trip_id was stored before with the same body"},
-    401: error_response("No token, or not a valid one"),
+    **UNAUTHORIZED,
     409: error_response("This client_trip_id was stored before with a different body"),
-    413: error_response("The body is too large (also after gzip)"),
-    415: error_response("A kind of file pavetrace does not read"),
-    422: error_response("Something in the trip is wrong"),
+    413: error_response("The body is larger than PAVETRACE_MAX_BODY_BYTES (also after gzip), "
+                        "or a file inside a zip expands to too much"),
+    415: error_response("A kind of file pavetrace does not read, a Content-Type it does not "
+                        "accept, or a Content-Encoding other than gzip"),
+    422: error_response("Something in the trip or the query is wrong (the sentence says what, "
+                        "field where)"),
     503: error_response(
-        "The process is decoding as many uploads as it may at once; send it again later",
-        headers={"Retry-After": {"description": "Seconds to wait before sending it again",
-                                 "schema": {"type": "integer"}}}),
+        "The process is decoding as many uploads as it may at once "
+        "(PAVETRACE_MAX_CONCURRENT_DECODES); send it again after Retry-After seconds",
+        headers=RETRY_AFTER),
 }
+
+_NOT_YOURS = {404: error_response("This device has no such trip")}
+_BAD_TRIP_ID = {422: error_response("trip_id is longer than 64 characters")}
 
 
 @router.post("", status_code=202, response_model=TripAccepted, openapi_extra=_UPLOAD_BODY,
@@ -80,17 +91,16 @@ async def upload_trip(
 
 
 @router.get("/{trip_id}", response_model=TripOut,
-            responses={401: error_response("No token, or not a valid one"),
-                       404: error_response("This device has no such trip")})
+            responses={**UNAUTHORIZED, **_NOT_YOURS, **_BAD_TRIP_ID})
 def read_trip(session: SessionDep, device: CurrentDevice, trip_id: TripId) -> TripOut:
     """The trip's status and, once done, its vehicle, anomalies and roughness."""
     return service.read_trip(session=session, device=device, trip_id=trip_id)
 
 
 @router.get("/{trip_id}/profile", response_model=ProfileOut,
-            responses={401: error_response("No token, or not a valid one"),
-                       404: error_response("This device has no such trip"),
-                       409: error_response("The trip is not done, so it has no profile yet")})
+            responses={**UNAUTHORIZED, **_NOT_YOURS, **_BAD_TRIP_ID,
+                       409: error_response("The trip is not done (queued, processing or "
+                                           "failed), so it has no profile")})
 def read_profile(session: SessionDep, device: CurrentDevice, trip_id: TripId) -> ProfileOut:
     """The trip's estimated road profile on its distance grid."""
     return service.read_profile(session=session, device=device, trip_id=trip_id)

@@ -1,0 +1,358 @@
+"""The OpenAPI document tells the truth: every answer of a representative run (the success
+and the error answers of every route) is a status the document names for its route, in the
+shape, media type and headers it documents there (checked by schemathesis against
+``/openapi.json``); the run reaches every status the document names; and ``/docs`` and
+``/redoc`` need nothing from outside the service.
+
+The run goes on the embedded default and on the production stack (PostgreSQL with PostGIS,
+Redis and a real worker).
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import re
+from contextlib import ExitStack
+from datetime import UTC, datetime, timedelta
+
+import httpx
+import pytest
+import schemathesis
+from fastapi.testclient import TestClient
+from schemathesis.checks import (
+    content_type_conformance,
+    response_headers_conformance,
+    response_schema_conformance,
+    status_code_conformance,
+)
+from schemathesis.core.failures import Failure, FailureGroup
+from sqlalchemy import delete, insert, select
+
+from app.anomalies.models import Anomaly
+from app.core.config import Settings
+from app.importers.native import from_recording
+from app.main import create_app
+from app.simulator import paper_recording, paper_road
+
+from .builders import parked_recording
+from .phone import Phone
+
+#: What the answers are checked for: a status the route documents, its media type, its
+#: headers (Location, Retry-After, WWW-Authenticate where documented), its body's schema.
+CHECKS = [status_code_conformance, content_type_conformance, response_headers_conformance,
+          response_schema_conformance]
+
+#: Documented statuses the run does not provoke on every route, and why: 400 and 413 come
+#: from the middleware in front of every route (the run provokes each on one route, with a
+#: second app that has a Host list and the smallest body limit), and 500 is a bug.
+SAME_ANSWER_EVERY_ROUTE = {"400", "413", "500"}
+#: The database not answering (the health check's 503) is not provoked here.
+NOT_PROVOKED = {("GET", "/healthz"): {"503"}}
+
+#: Far from the other tests' roads, so that their anomalies never show here.
+LIMA = (-12.05, -77.04)
+BOX = "-77.05,-12.06,-77.03,-12.04"
+
+
+@pytest.fixture(scope="module", params=["embedded", pytest.param("production",
+                                                                  marks=pytest.mark.postgres)])
+def client(request):
+    name = "embedded_settings" if request.param == "embedded" else "production_settings"
+    with TestClient(create_app(request.getfixturevalue(name))) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def spec(client) -> dict:
+    r = client.get("/openapi.json")
+    assert r.status_code == 200
+    return r.json()
+
+
+@pytest.fixture(scope="module")
+def schema(spec):
+    return schemathesis.openapi.from_dict(spec)
+
+
+def _an_anomaly(client) -> int:
+    """One public anomaly in LIMA's box (a row as the merge stores it)."""
+    seen = datetime(2026, 1, 2, 3, 4, 5, tzinfo=UTC)
+    row = {"type": "speed_bump", "lat": LIMA[0], "lon": LIMA[1], "accuracy_m": 3.0,
+           "detection_accuracy_m": 3.0, "height_m": 0.06, "length_m": 0.9, "confidence": 0.9,
+           "observations": 1, "devices": 1, "first_seen": seen, "last_seen": seen}
+    with client.app.state.runtime.session_factory() as s:
+        s.execute(delete(Anomaly).where(Anomaly.lon == LIMA[1]))
+        s.execute(insert(Anomaly), [row])
+        anomaly_id = s.scalar(select(Anomaly.id).where(Anomaly.lon == LIMA[1]))
+        s.commit()
+    return anomaly_id
+
+
+@pytest.fixture(scope="module")
+def run(client, tmp_path_factory) -> list[httpx.Response]:
+    """Every answer of a representative run: each route's success and its errors."""
+    answers: list[httpx.Response] = []
+
+    def call(method: str, url: str, c=client, **kwargs) -> httpx.Response:
+        r = c.request(method, url, **kwargs)
+        answers.append(r)
+        return r
+
+    call("GET", "/healthz")
+    # devices: 201 with a label and with no body; 422 for a bad body, one or two fields at fault
+    call("POST", "/v1/devices", json={"label": "openapi"})
+    call("POST", "/v1/devices")
+    call("POST", "/v1/devices", json={"label": "x" * 201})
+    call("POST", "/v1/devices", json={"label": 5, "colour": "red"})
+    call("POST", "/v1/devices", content=b'{"label": ', headers={"Content-Type": "application/json"})
+    call("POST", "/v1/devices", json=["not", "an", "object"])
+
+    phone, other = Phone(client, "openapi"), Phone(client, "openapi other")
+    json_headers = {**phone.headers, "Content-Type": "application/json"}
+    drive = paper_recording(paper_road(), with_hints=False, noise_sigma_mps2=0.01).recording
+    done_body = json.dumps(from_recording(drive, client_trip_id="openapi-done",
+                                          vehicle_id="openapi-car")).encode()
+    parked_body = json.dumps(from_recording(parked_recording(seconds=15.0),
+                                            client_trip_id="openapi-parked")).encode()
+
+    # uploads: 202, 200 (a retry), 409, 401, 413, 415, 422, 503
+    done = call("POST", "/v1/trips", content=done_body, headers=json_headers)
+    assert done.status_code == 202, done.text
+    assert call("POST", "/v1/trips", content=done_body, headers=json_headers).status_code == 200
+    parked = call("POST", "/v1/trips", content=gzip.compress(parked_body),
+                  headers={**json_headers, "Content-Encoding": "gzip"})
+    assert parked.status_code == 202, parked.text
+    other_body = parked_body.replace(b"openapi-parked", b"openapi-done")
+    call("POST", "/v1/trips", content=other_body, headers=json_headers)
+    call("POST", "/v1/trips", content=done_body, headers={"Content-Type": "application/json"})
+    call("POST", "/v1/trips", content=done_body,
+         headers={"Authorization": "Bearer not-a-token", "Content-Type": "application/json"})
+    limit = client.app.state.runtime.settings.max_body_bytes
+    call("POST", "/v1/trips", content=gzip.compress(b" " * (limit + 1)),
+         headers={**json_headers, "Content-Encoding": "gzip"})
+    call("POST", "/v1/trips", content=b"hello", headers={**phone.headers,
+                                                          "Content-Type": "text/plain"})
+    call("POST", "/v1/trips", content=done_body, headers={**json_headers,
+                                                          "Content-Encoding": "br"})
+    call("POST", "/v1/trips", content=b'{"client_trip_id": "x", ', headers=json_headers)
+    call("POST", "/v1/trips?wheelbase_m=30&vehicle_id=", content=done_body, headers=json_headers)
+    slots = client.app.state.runtime.decode_slots
+    with ExitStack() as held:  # every decoding slot taken: the next upload waits, then 503
+        for _ in range(slots.limit):
+            held.enter_context(client.portal.wrap_async_context_manager(slots.slot()))
+        busy = call("POST", "/v1/trips", content=done_body, headers=json_headers)
+        assert busy.status_code == 503, busy.text
+
+    # trips and profiles: 200 (queued, done, failed), 401, 404, 409, 422
+    done_id, parked_id = done.json()["trip_id"], parked.json()["trip_id"]
+    for trip_id in (done_id, parked_id):
+        call("GET", f"/v1/trips/{trip_id}", headers=phone.headers)
+        call("GET", f"/v1/trips/{trip_id}/profile", headers=phone.headers)
+        phone.wait(trip_id, timeout=120)
+    for trip_id in (done_id, parked_id):
+        for path in (f"/v1/trips/{trip_id}", f"/v1/trips/{trip_id}/profile"):
+            call("GET", path, headers=phone.headers)
+            call("GET", path, headers=other.headers)
+            call("GET", path)
+    assert answers[-6].status_code == 200, answers[-6].text  # the done trip's profile
+    call("GET", "/v1/trips/" + "x" * 65, headers=phone.headers)
+    call("GET", "/v1/trips/" + "x" * 65 + "/profile", headers=phone.headers)
+    call("GET", "/v1/trips/no-such-trip/profile", headers=phone.headers)
+
+    # vehicles: 200, 401, 404, 422
+    call("GET", "/v1/vehicles/openapi-car", headers=phone.headers)
+    call("GET", "/v1/vehicles/openapi-car", headers=other.headers)
+    call("GET", "/v1/vehicles/openapi-car",
+         headers={"Authorization": "Basic b3BlbmFwaTpvcGVuYXBp"})
+    call("GET", "/v1/vehicles/" + "v" * 101, headers=phone.headers)
+
+    # anomalies: 200 (GeoJSON, with a next link), 404, 422
+    anomaly_id = _an_anomaly(client)
+    call("GET", f"/v1/anomalies?bbox={BOX}&limit=1&type=speed_bump")
+    call("GET", "/v1/anomalies?bbox=-58.5,-34.7,-58.3,-34.5")
+    call("GET", "/v1/anomalies?bbox=7,45,6,46")
+    call("GET", "/v1/anomalies")
+    call("GET", f"/v1/anomalies?bbox={BOX}&limit=0&offset=-1")
+    call("GET", f"/v1/anomalies/{anomaly_id}")
+    call("GET", "/v1/anomalies/987654321")
+    call("GET", "/v1/anomalies/abc")
+
+    # the middleware in front of every route: an unknown Host (400), a body over the limit (413)
+    path = tmp_path_factory.mktemp("openapi-guarded") / "guarded.sqlite3"
+    guarded = Settings(database_url=f"sqlite:///{path}", allowed_hosts=["pavetrace.example"],
+                       max_body_bytes=1024)
+    with TestClient(create_app(guarded), base_url="http://pavetrace.example") as g:
+        call("GET", "/healthz", c=g)
+        call("GET", "/healthz", c=g, headers={"Host": "elsewhere.example"})
+        call("POST", "/v1/devices", c=g, json={"label": "x" * 2000})
+    return answers
+
+
+def _path_parameters(template: str, path: str) -> dict[str, str]:
+    """``{"trip_id": "abc"}`` from ``/v1/trips/{trip_id}`` and ``/v1/trips/abc``."""
+    pattern = re.sub(r"\\{([^/]+?)\\}", r"(?P<\1>[^/]+)", re.escape(template))
+    match = re.fullmatch(pattern, path)
+    assert match is not None, (template, path)
+    return match.groupdict()
+
+
+def conformance_failures(schema, answers: list[httpx.Response]) -> list[str]:
+    """What is wrong with each answer against the document: a route it does not have, a
+    status it does not name for that route, or a media type, header or body other than the
+    one it documents for that status."""
+    failures = []
+    for r in answers:
+        method, path = r.request.method, r.request.url.path
+        where = f"{method} {r.request.url.raw_path.decode()[:120]} -> {r.status_code}"
+        operation = schema.find_operation_by_path(method, path)
+        if operation is None:
+            failures.append(f"{where}: no such route in the document")
+            continue
+        documented = set(operation.definition.raw["responses"])
+        if str(r.status_code) not in documented:
+            failures.append(f"{where}: the route documents only {sorted(documented)}")
+        try:
+            case = operation.Case(path_parameters=_path_parameters(operation.path, path))
+            case.validate_response(r, checks=CHECKS)
+        except (Failure, FailureGroup) as exc:  # one failed check, or a group of them
+            failures.append(f"{where}: {exc}")
+    return failures
+
+
+def test_every_answer_is_documented_for_its_route_in_its_shape(schema, run):
+    failures = conformance_failures(schema, run)
+    assert not failures, "\n\n".join(failures)
+
+
+def test_the_run_reaches_every_status_the_document_names(spec, run):
+    seen: dict[tuple[str, str], set[str]] = {}
+    for r in run:
+        route = r.request.url.path
+        for template in spec["paths"]:
+            if re.fullmatch(re.sub(r"\{[^/]+\}", "[^/]+", template), route):
+                route = template
+        seen.setdefault((r.request.method, route), set()).add(str(r.status_code))
+    missing = {}
+    for template, operations in spec["paths"].items():
+        for method, operation in operations.items():
+            key = (method.upper(), template)
+            unreached = (set(operation["responses"]) - seen.get(key, set())
+                         - SAME_ANSWER_EVERY_ROUTE - NOT_PROVOKED.get(key, set()))
+            if unreached:
+                missing[key] = sorted(unreached)
+    assert not missing, missing
+    every_status = set().union(*seen.values())
+    assert {"400", "413"} <= every_status  # the middleware's answers were checked too
+    assert "500" not in every_status
+
+
+def _answer(status: int, method: str, url: str, body, headers: dict | None = None):
+    """An answer the service never gives, as an HTTP client would receive it."""
+    answer = httpx.Response(status, json=body, headers=headers,
+                            request=httpx.Request(method, f"http://testserver{url}"))
+    answer.elapsed = timedelta(0)
+    return answer
+
+
+def test_the_check_fails_on_answers_the_document_does_not_name(schema):
+    """The check above is no formality: each of these answers is refused."""
+    fastapi_422 = {"detail": [{"loc": ["query", "bbox"], "msg": "Field required",
+                               "type": "missing"}]}
+    wrong = {  # what: (the answer, what the failure says)
+        "FastAPI's own 422 (a list)": (
+            _answer(422, "GET", "/v1/anomalies", fastapi_422), 'is not of type "string"'),
+        "a status the route does not name": (
+            _answer(418, "GET", "/v1/anomalies?bbox=1,2,3,4", {"detail": "I am a teapot."}),
+            "the route documents only"),
+        "an error with a member ErrorOut lacks": (
+            _answer(404, "GET", "/v1/anomalies/5", {"detail": "No anomaly 5.", "code": 7}),
+            "'code' was unexpected"),
+        "a vehicle under its old names": (_answer(200, "GET", "/v1/vehicles/car", {
+            "id": "car", "natural_frequency_hz": 1.3, "damping_ratio": 0.2, "wheelbase_m": None,
+            "frequency_spread_hz": None, "damping_spread": None, "trips": 1,
+            "updated_at": "2026-01-01T00:00:00Z"}),
+            '"identified_frequency_median_hz" is a required property'),
+        "503 without Retry-After": (
+            _answer(503, "POST", "/v1/trips", {"detail": "Busy."}), "`Retry-After`"),
+        "a 202 without Location": (
+            _answer(202, "POST", "/v1/trips", {"trip_id": "t", "status": "queued"}),
+            "`Location`"),
+        "a 401 without WWW-Authenticate": (
+            _answer(401, "GET", "/v1/trips/t", {"detail": "The bearer token is not valid."}),
+            "`WWW-Authenticate`"),
+    }
+    for what, (answer, words) in wrong.items():
+        failures = conformance_failures(schema, [answer])
+        assert any(words in f for f in failures), (what, failures)
+    fine = _answer(401, "GET", "/v1/trips/t", {"detail": "The bearer token is not valid."},
+                   headers={"WWW-Authenticate": "Bearer"})
+    assert conformance_failures(schema, [fine]) == []
+
+
+def test_the_document_names_the_service_error_model(spec):
+    text = json.dumps(spec)
+    components = spec["components"]["schemas"]
+    assert "HTTPValidationError" not in text
+    assert "ValidationError" not in components
+    assert components["ErrorOut"]["additionalProperties"] is False
+    assert components["ErrorOut"]["properties"]["detail"]["type"] == "string"
+    for template, operations in spec["paths"].items():
+        for method, operation in operations.items():
+            answers = operation["responses"]
+            for status, answer in answers.items():
+                if int(status) >= 400:
+                    assert answer["content"] == {"application/json": {"schema": {
+                        "$ref": "#/components/schemas/ErrorOut"}}}, (method, template, status)
+            if operation.get("parameters") or operation.get("requestBody"):
+                assert "422" in answers, (method, template)
+            if operation.get("security"):
+                assert "WWW-Authenticate" in answers["401"]["headers"], (method, template)
+    upload = spec["paths"]["/v1/trips"]["post"]["responses"]
+    assert upload["503"]["headers"]["Retry-After"]["required"] is True
+    assert "Location" in upload["202"]["headers"]
+    geo = spec["paths"]["/v1/anomalies"]["get"]["responses"]["200"]["content"]
+    assert set(geo) == {"application/geo+json"}
+
+
+def test_vehicle_and_trip_figures_are_named_for_what_they_are(spec):
+    components = spec["components"]["schemas"]
+    vehicle = components["VehicleOut"]["properties"]
+    assert {"identified_frequency_median_hz", "identified_damping_ratio_median",
+            "identified_trips"} <= set(vehicle)
+    assert not {"natural_frequency_hz", "damping_ratio", "trips"} & set(vehicle)
+    trip = components["TripVehicle"]["properties"]
+    assert {"frequency_used_hz", "damping_ratio_used", "identified_frequency_hz"} <= set(trip)
+    assert "natural_frequency_hz" not in trip
+    assert all(p.get("description") for p in (*vehicle.values(), *trip.values()))
+
+
+_URL = re.compile(r"""https?://[^\s"'<>)]+""")
+_REFERENCED = re.compile(
+    r"""(?:src|href|spec-url)\s*=\s*["']([^"']+)["']|url:\s*["']([^"']+)["']""")
+
+
+@pytest.mark.parametrize(("page", "assets"), [
+    ("/docs", {"swagger-ui-bundle.js", "swagger-ui.css"}),
+    ("/redoc", {"redoc.standalone.js"}),
+])
+def test_docs_pages_need_nothing_from_outside_the_service(client, page, assets):
+    r = client.get(page)
+    assert r.status_code == 200
+    assert r.headers["content-type"].startswith("text/html")
+    html = r.text
+    assert _URL.findall(html) == []
+    referenced = {a or b for a, b in _REFERENCED.findall(html)}
+    assert {ref.rsplit("/", 1)[-1] for ref in referenced} >= assets | {"openapi.json"}
+    for ref in referenced:
+        assert ref.startswith("/"), ref
+        got = client.get(ref)
+        assert got.status_code == 200, ref
+        assert len(got.content) > 0, ref
+        if ref.endswith(".js"):
+            assert "javascript" in got.headers["content-type"], ref
+        elif ref.endswith(".css"):
+            assert got.headers["content-type"].startswith("text/css"), ref
+    if page == "/docs":  # Swagger UI's online validator would send the document away
+        assert "validatorUrl" in html
+        assert re.search(r'"validatorUrl":\s*null', html)
