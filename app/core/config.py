@@ -36,12 +36,36 @@ class Settings(BaseSettings):
     merge_radius_max_m: float = Field(default=25.0, gt=0)
     #: GPS accuracy assumed when the phone gave none (m).
     default_accuracy_m: float = Field(default=10.0, gt=0)
-    #: A trip queued or processing for longer than this is enqueued again (s).
+    #: A trip still queued this long after its job was sent, never claimed, has its job sent
+    #: again (a job lost with the broker, or with a worker before it claimed the trip) (s).
     stuck_after_s: float = Field(default=600.0, gt=0)
-    #: How often the sweep for stuck trips runs (s).
-    sweep_interval_s: float = Field(default=60.0, gt=0)
-    #: Processing attempts before a trip that keeps crashing is marked failed.
+    #: How often the sweep runs (s): it takes back the trips whose lease lapsed and sends the
+    #: jobs that are due (a crash's backoff over, a lost job). A killed worker's trip runs
+    #: again at most ``lease_s + sweep_interval_s`` after its last heartbeat.
+    sweep_interval_s: float = Field(default=5.0, gt=0)
+    #: Processing attempts before a trip that keeps crashing (or keeps killing its worker)
+    #: is marked failed.
     max_attempts: int = Field(default=5, ge=1)
+    #: How long a worker holds the trip it processes without renewing its lease (s); a lease
+    #: that lapsed (its worker was killed) is taken back by the sweep. Six heartbeats: a
+    #: worker slowed down for a few seconds (a busy machine, a database failover) keeps it.
+    lease_s: float = Field(default=30.0, gt=0)
+    #: How often the working process renews its lease (s).
+    heartbeat_s: float = Field(default=5.0, gt=0)
+    #: Wait before the first retry of a trip whose processing crashed (s); each further retry
+    #: waits ``retry_backoff_factor`` times longer (5, 15, 45, 135 s: with ``max_attempts``
+    #: 5 a trip that always crashes ends failed about four minutes after its first attempt).
+    retry_backoff_s: float = Field(default=5.0, gt=0)
+    retry_backoff_factor: float = Field(default=3.0, ge=1)
+    #: The longest wait between two retries (s).
+    retry_backoff_max_s: float = Field(default=600.0, gt=0)
+    #: Redis gives a message that is not acknowledged (``acks_late``: not before its trip is
+    #: processed) to another worker after this long (s). The sweep restarts a dead worker's
+    #: trip well before (``lease_s + sweep_interval_s``), so the broker's copy finds it done
+    #: or taken and is dropped; a trip processed for longer than this gets one duplicate
+    #: delivery, dropped too (its lease is live). Longer than any countdown Celery holds
+    #: (Celery's documentation, "Redis: Visibility timeout").
+    broker_visibility_timeout_s: float = Field(default=300.0, gt=0)
     #: Threads of the embedded worker (used only without a broker).
     embedded_workers: int = Field(default=1, ge=1, le=16)
     #: Run the migrations when the API starts (the embedded default does).
@@ -112,6 +136,12 @@ class Settings(BaseSettings):
 
     @model_validator(mode="after")
     def _refuse_unsafe(self) -> Settings:
+        if self.lease_s < 2 * self.heartbeat_s:
+            raise ValueError(
+                f"PAVETRACE_LEASE_S ({self.lease_s:g} s) must be at least twice "
+                f"PAVETRACE_HEARTBEAT_S ({self.heartbeat_s:g} s): a lease must outlive a "
+                "missed heartbeat"
+            )
         if self.merge_radius_max_m < self.merge_radius_min_m:
             raise ValueError(
                 "PAVETRACE_MERGE_RADIUS_MAX_M must not be below PAVETRACE_MERGE_RADIUS_MIN_M"

@@ -56,8 +56,15 @@ class Trip(Base):
     enqueued_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
-    #: Processing attempts so far; also the claim that a worker holds.
+    #: Processing attempts so far; the last one is the claim of the worker that holds the
+    #: lease (the result is stored only under it: see ``app/trips/jobs.py``).
     attempts: Mapped[int] = mapped_column(Integer, default=0)
+    #: While processing: when the worker's lease lapses unless its heartbeat renews it.
+    lease_expires_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
+    #: The process that holds (or last held) the lease, ``host:pid``.
+    lease_owner: Mapped[str | None] = mapped_column(String(200))
+    #: While queued after a crash: no worker claims the trip before this (the backoff).
+    retry_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     distance_m: Mapped[float | None] = mapped_column(Float)
     duration_s: Mapped[float | None] = mapped_column(Float)
     #: The result shown by GET /v1/trips/{id}: vehicle, anomalies, roughness.

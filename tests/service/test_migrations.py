@@ -76,6 +76,15 @@ _NEW_COLUMNS = {("detections", "severity_mps2"), ("detections", "height_resolved
                 ("anomalies", "height_resolved")}
 
 
+#: Columns that later revisions add (0003: the job lease), absent at 0002.
+_LATER_COLUMNS = {("trips", "lease_expires_at"), ("trips", "lease_owner"), ("trips", "retry_at")}
+
+
+def _but_later_columns(diffs: list) -> list:
+    return [d for d in diffs
+            if not (d[0] == "add_column" and (d[2], d[3].name) in _LATER_COLUMNS)]
+
+
 def _rows_at_0001(conn) -> None:
     """A device, a trip, an anomaly and its detection as revision 0001 stored them."""
     now = datetime(2026, 6, 1, tzinfo=UTC)
@@ -124,7 +133,7 @@ def _severity_revision_goes_up_and_down(url: str) -> None:
     engine.dispose()
 
     command.upgrade(config, "0002")
-    assert _differences(url) == []
+    assert _but_later_columns(_differences(url)) == []
     engine = create_engine(url)
     dialect = engine.dialect.name
     with engine.begin() as conn:
@@ -144,7 +153,7 @@ def _severity_revision_goes_up_and_down(url: str) -> None:
     command.downgrade(config, "0001")
     assert _NEW_COLUMNS.isdisjoint(_columns(url))
     # only the new columns differ from the models; the rows and the spatial index are kept
-    diffs = _differences(url)
+    diffs = _but_later_columns(_differences(url))
     assert [d[0] for d in diffs] == ["add_column"] * len(_NEW_COLUMNS)
     assert {(d[2], d[3].name) for d in diffs} == _NEW_COLUMNS
     engine = create_engine(url)
