@@ -1,15 +1,16 @@
-"""Celery tasks: ``pavetrace.process_trip`` and the periodic sweep for stuck trips.
+"""Celery tasks: ``pavetrace.process_trip``, and the sweep of ``app/trips/jobs.py``.
 
-The sweep runs in a thread of every ``pavetrace worker`` main process, and each
-interval a Redis lock (``SET NX EX``) lets only one of them act; a beat process
-is not needed, and a duplicate sweep would be harmless anyway (a trip is
-claimed before it is processed, so a job sent twice is processed once).
+The task runs :func:`app.trips.jobs.run_trip_job` (claim under a lease, heartbeat,
+result stored under the lease, retries after a crash with a backoff). The sweep runs in a
+thread of every ``pavetrace worker`` main process, and each interval a Redis lock
+(``SET NX EX``) lets only one of them act; a beat process is not needed, and two sweeps at
+once would be harmless anyway (the sweep locks the rows it changes, and a job sent twice is
+claimed once).
 """
 
 from __future__ import annotations
 
 import logging
-import threading
 from functools import lru_cache
 
 from celery.signals import worker_process_init, worker_ready, worker_shutdown
@@ -18,9 +19,18 @@ from sqlalchemy.exc import DBAPIError, OperationalError
 from app.core.config import get_settings
 from app.core.db import make_engine, make_session_factory
 from app.core.jobs import PROCESS_TRIP
+from app.trips.jobs import Sweeper
 from workers.celery_app import celery_app
 
 log = logging.getLogger(__name__)
+
+#: Retries of a task that could not reach the database (a restart, a failover): waits of
+#: 2, 4, 8... s with jitter, at most this long, far below the broker's visibility timeout
+#: (a countdown longer than it would be delivered twice: Celery's documentation, "Redis:
+#: Visibility timeout"). A crash of the engine is not retried here: ``run_trip_job``
+#: queues the trip again with its own backoff, and the sweep sends it.
+DB_RETRY_BACKOFF_MAX_S = 60
+DB_RETRIES = 5
 
 
 @lru_cache
@@ -35,74 +45,59 @@ def _fresh_engine(**_kwargs) -> None:
         _session_factory().kw["bind"].dispose(close=False)
 
 
-class TransientError(Exception):
-    """Raised for errors worth retrying that are not database errors."""
-
-
 @celery_app.task(
     name=PROCESS_TRIP,
     acks_late=True,
-    autoretry_for=(OperationalError, DBAPIError, TransientError, ConnectionError),
+    autoretry_for=(OperationalError, DBAPIError, ConnectionError),
     retry_backoff=2,
-    retry_backoff_max=300,
+    retry_backoff_max=DB_RETRY_BACKOFF_MAX_S,
     retry_jitter=True,
-    max_retries=5,
+    max_retries=DB_RETRIES,
 )
 def process_trip(trip_id: str) -> str:
-    """Process one trip by id (see app.trips.service.run_trip_job)."""
-    from app.trips.service import run_trip_job
+    """Process one trip by id (see app.trips.jobs.run_trip_job)."""
+    from app.trips.jobs import run_trip_job
 
     return run_trip_job(session_factory=_session_factory(), settings=get_settings(),
                         trip_id=str(trip_id))
 
 
-def sweep_once() -> list[str]:
-    """Find stuck trips and enqueue them again; returns their ids."""
-    from app.trips.service import sweep_stuck_trips
-
+def _take_sweep_turn() -> bool:
     settings = get_settings()
-    with _session_factory()() as session:
-        ids = sweep_stuck_trips(session=session, settings=settings)
-        session.commit()
-    for trip_id in ids:
-        process_trip.apply_async(args=[trip_id])
-    if ids:
-        log.info("sweep: enqueued %d stuck trips again", len(ids))
-    return ids
-
-
-_stop = threading.Event()
-
-
-def _take_sweep_turn(interval: float) -> bool:
-    url = get_settings().broker_url or ""
+    url = settings.broker_url or ""
     if not url.startswith(("redis://", "rediss://")):
         return True
     import redis
 
     client = redis.Redis.from_url(url)
     try:
-        return bool(client.set("pavetrace:sweep", "1", nx=True, ex=max(1, int(interval))))
+        return bool(client.set("pavetrace:sweep", "1", nx=True,
+                               px=max(1, int(1000 * settings.sweep_interval_s))))
     finally:
         client.close()
 
 
-def _sweep_loop() -> None:
-    interval = get_settings().sweep_interval_s
-    while not _stop.wait(interval):
-        try:
-            if _take_sweep_turn(interval):
-                sweep_once()
-        except Exception:
-            log.exception("the sweep for stuck trips failed")
+def _send(trip_id: str) -> None:
+    process_trip.apply_async(args=[trip_id])
+
+
+_sweeper: Sweeper | None = None
+
+
+def sweeper() -> Sweeper:
+    """This worker's sweeper (takes back lapsed leases, sends the jobs that are due)."""
+    global _sweeper
+    if _sweeper is None:
+        _sweeper = Sweeper(session_factory=_session_factory(), settings=get_settings(),
+                           send=_send, take_turn=_take_sweep_turn)
+    return _sweeper
 
 
 @worker_ready.connect
 def _start_sweep(**_kwargs) -> None:
-    _stop.clear()
-    threading.Thread(target=_sweep_loop, name="pavetrace-sweep", daemon=True).start()
+    sweeper().start()
 
 
 @worker_shutdown.connect
 def _stop_sweep(**_kwargs) -> None:
-    _stop.set()
+    sweeper().stop(timeout=10)

@@ -4,6 +4,9 @@ A job is a task name and JSON arguments. :func:`enqueue` appends to the session'
 buffer; :func:`commit_and_dispatch` commits and then hands the buffered jobs to
 the dispatcher (Celery, or the embedded worker's queue); :func:`rollback_and_drop`
 rolls back and forgets them, so no worker ever sees a row that was never committed.
+
+What a worker does with a trip's job (the claim, its lease and heartbeat, retries, the
+sweep that repairs lost jobs and dead workers) is in ``app/trips/jobs.py``.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from sqlalchemy.orm import Session
+
+from app.core.config import Settings
 
 log = logging.getLogger(__name__)
 
@@ -62,10 +67,10 @@ def rollback_and_drop(session: Session) -> None:
 class CeleryDispatcher:
     """Sends jobs to Celery by task name (JSON arguments)."""
 
-    def __init__(self, broker_url: str) -> None:
+    def __init__(self, settings: Settings) -> None:
         from workers.celery_app import create_celery
 
-        self.celery = create_celery(broker_url)
+        self.celery = create_celery(settings)
 
     def dispatch(self, job: Job) -> None:
         self.celery.send_task(job.name, args=list(job.args))

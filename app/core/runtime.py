@@ -7,10 +7,12 @@ Two ways to run, one HTTP contract:
 
 - embedded default (no broker): SQLite, migrated on start, and an
   :class:`EmbeddedWorker` thread in the API process that takes the trips the
-  API enqueues (after the commit) and sweeps the database for stuck ones;
+  API enqueues (after the commit), and runs the sweep;
 - production (``PAVETRACE_BROKER_URL``): jobs go to Celery on Redis, and
   ``pavetrace worker`` processes run them; each worker also runs the sweep
   (one of them per interval, elected by a Redis lock).
+
+Both run the same jobs, leases and sweep: ``app/trips/jobs.py``.
 """
 
 from __future__ import annotations
@@ -109,7 +111,7 @@ class Runtime:
                  read_session_factory=make_session_factory(read_only(engine)),
                  decode_slots=DecodeSlots(settings))
         if settings.broker_url:
-            rt.dispatcher = CeleryDispatcher(settings.broker_url)
+            rt.dispatcher = CeleryDispatcher(settings)
         else:
             rt.embedded = EmbeddedWorker(settings=settings, session_factory=factory)
             rt.dispatcher = rt.embedded
@@ -128,15 +130,21 @@ class Runtime:
 class EmbeddedWorker:
     """Threads in the API process that process queued trips, as a Celery worker would.
 
-    It is also a :class:`~app.core.jobs.Dispatcher`: the API hands it the jobs
-    after each commit. On start, and every ``sweep_interval_s``, it sweeps the
-    database for trips left queued or processing (for example by a restart).
+    It is also a :class:`~app.core.jobs.Dispatcher`: the API hands it the jobs after each
+    commit. Its :class:`~app.trips.jobs.Sweeper` runs on start (every queued trip: the
+    queue in memory was lost with the process) and every ``sweep_interval_s``: it takes
+    back the trips whose lease lapsed (a process killed while it processed them) and
+    queues the jobs that are due (retries after a crash's backoff, lost jobs).
     """
 
     def __init__(self, *, settings: Settings, session_factory: sessionmaker[Session]) -> None:
+        from app.trips.jobs import Sweeper
+
         self.settings = settings
         self.session_factory = session_factory
         self.queue: queue.Queue[str | None] = queue.Queue()
+        self.sweeper = Sweeper(session_factory=session_factory, settings=settings,
+                               send=self.queue.put)
         self._threads: list[threading.Thread] = []
         self._stop = threading.Event()
 
@@ -153,12 +161,11 @@ class EmbeddedWorker:
             t = threading.Thread(target=self._work, name=f"pavetrace-worker-{i}", daemon=True)
             t.start()
             self._threads.append(t)
-        sweeper = threading.Thread(target=self._sweep_loop, name="pavetrace-sweep", daemon=True)
-        sweeper.start()
-        self._threads.append(sweeper)
+        self.sweeper.start(include_fresh_first=True)
 
     def stop(self, timeout: float = 30.0) -> None:
         self._stop.set()
+        self.sweeper.stop(timeout)
         for _ in self._threads:
             self.queue.put(None)
         for t in self._threads:
@@ -166,7 +173,7 @@ class EmbeddedWorker:
         self._threads.clear()
 
     def _work(self) -> None:
-        from app.trips.service import run_trip_job
+        from app.trips.jobs import run_trip_job
 
         while not self._stop.is_set():
             trip_id = self.queue.get()
@@ -175,25 +182,8 @@ class EmbeddedWorker:
             try:
                 run_trip_job(session_factory=self.session_factory, settings=self.settings,
                              trip_id=trip_id)
-            except Exception:
+            except Exception:  # the database is away: the lease lapses, the sweep retries
                 log.exception("trip %s: processing failed; the sweep will retry it", trip_id)
-
-    def _sweep_loop(self) -> None:
-        from app.trips.service import sweep_stuck_trips
-
-        first = True
-        while not self._stop.is_set():
-            try:
-                with self.session_factory() as session:
-                    ids = sweep_stuck_trips(session=session, settings=self.settings,
-                                            include_fresh=first)
-                    session.commit()
-                for trip_id in ids:
-                    self.queue.put(trip_id)
-                first = False
-            except Exception:
-                log.exception("the sweep for stuck trips failed")
-            self._stop.wait(self.settings.sweep_interval_s)
 
 
 def serve(*, host: str = "127.0.0.1", port: int = 8000, workers: int = 1) -> None:
@@ -210,14 +200,14 @@ def serve(*, host: str = "127.0.0.1", port: int = 8000, workers: int = 1) -> Non
 
 
 def run_worker(*, concurrency: int = 1, loglevel: str = "info") -> None:
-    """Run a Celery worker on the configured broker, with the periodic sweep for stuck trips."""
+    """Run a Celery worker on the configured broker, with the sweep (``app/trips/jobs.py``)."""
     settings = get_settings()
     if not settings.broker_url:
         raise SystemExit(
             "pavetrace worker needs PAVETRACE_BROKER_URL (for example redis://localhost:6379/0); "
             "without it, pavetrace serve processes trips itself."
         )
-    import workers.tasks  # noqa: F401  (registers the tasks and the sweep)
+    import workers.tasks  # noqa: F401  (registers the task and the sweep)
     from workers.celery_app import celery_app
 
     celery_app.worker_main(

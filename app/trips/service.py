@@ -9,12 +9,12 @@ import logging
 import math
 import zlib
 from dataclasses import dataclass, replace
-from datetime import UTC, datetime, timedelta
+from datetime import UTC, datetime
 
 from pydantic import ValidationError
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import Session
 
 from app.anomalies import service as anomalies_service
 from app.core.config import Settings
@@ -36,6 +36,7 @@ from app.geojson import number as _num
 from app.importers import UploadError, default_client_trip_id, load_upload
 from app.importers.native import NativeTrip, to_recording
 from app.trips import repository
+from app.trips.jobs import hold_for_result
 from app.trips.models import Trip, TripProfile, TripStatus, TripUpload
 from app.trips.schemas import ProfileOut, TripOut
 from app.vehicles import service as vehicles_service
@@ -366,25 +367,19 @@ def _start_time(trip: Trip, rec: Recording) -> tuple[datetime, float]:
     return as_utc(trip.uploaded_at), t0
 
 
-def fail_trip(*, session: Session, trip_id: str, claim: int | None, error: str) -> None:
-    trip = repository.lock(session, trip_id)
-    if trip is None or (claim is not None and trip.attempts != claim):
-        return
-    trip.status = TripStatus.failed
-    trip.error = error
-    trip.finished_at = utcnow()
-
-
 def store_result(
     *, session: Session, settings: Settings, trip_id: str, claim: int | None,
     recording: Recording, result: TripResult,
 ) -> bool:
     """Store a trip's result in one transaction: its JSON and profile, the vehicle's estimate,
-    and its detections merged into the anomalies. False when another worker took the trip."""
+    and its detections merged into the anomalies. With a ``claim`` (the attempt number of
+    the worker's lease) the transaction starts with the UPDATE that holds the lease (see
+    :func:`app.trips.jobs.hold_for_result`): False, and nothing written, when the claim no
+    longer holds it (the sweep took the trip back, or another worker has it)."""
+    if claim is not None and not hold_for_result(session, trip_id, claim):
+        return False
     trip = repository.lock(session, trip_id)
     if trip is None:
-        return False
-    if claim is not None and (trip.status != TripStatus.processing or trip.attempts != claim):
         return False
     start_time, t0 = _start_time(trip, recording)
     sightings = anomalies_service.sightings_from_result(
@@ -407,75 +402,3 @@ def store_result(
     trip.error = None
     trip.finished_at = utcnow()
     return True
-
-
-def run_trip_job(
-    *, session_factory: sessionmaker[Session], settings: Settings, trip_id: str
-) -> str:
-    """Process one trip: claim it, run the engine, store the result. Returns the outcome
-    ("done", "failed", "skipped"). A recording the engine rejects ends failed with its
-    sentence; any other error puts the trip back in the queue and is raised (to retry)."""
-    from app.engine import process_recording
-
-    now = utcnow()
-    with session_factory() as session:
-        stale = now - timedelta(seconds=settings.stuck_after_s)
-        claim = repository.claim(session, trip_id, now, stale)
-        session.commit()
-    if claim is None:
-        return "skipped"
-    if claim > settings.max_attempts:
-        with session_factory() as session:
-            fail_trip(session=session, trip_id=trip_id, claim=claim,
-                      error=f"The trip could not be processed after {settings.max_attempts} "
-                      "attempts (an internal error, which has been logged).")
-            session.commit()
-        return "failed"
-    try:
-        with session_factory() as session:
-            trip = session.get(Trip, trip_id)
-            if trip is None:
-                return "skipped"
-            recording = load_recording(session, trip)
-            session.rollback()
-        result = process_recording(recording)
-        with session_factory() as session:
-            stored = store_result(session=session, settings=settings, trip_id=trip_id,
-                                  claim=claim, recording=recording, result=result)
-            session.commit()
-        return "done" if stored else "skipped"
-    except RecordingError as exc:
-        with session_factory() as session:
-            fail_trip(session=session, trip_id=trip_id, claim=claim, error=str(exc))
-            session.commit()
-        return "failed"
-    except Exception:
-        try:
-            with session_factory() as session:
-                requeue(session=session, trip_id=trip_id, claim=claim)
-                session.commit()
-        except Exception:
-            log.exception("trip %s: could not put it back in the queue", trip_id)
-        raise
-
-
-def requeue(*, session: Session, trip_id: str, claim: int | None) -> None:
-    """Put a trip whose processing crashed back to queued (a retry may claim it)."""
-    trip = repository.lock(session, trip_id)
-    if trip is not None and trip.status == TripStatus.processing and (
-            claim is None or trip.attempts == claim):
-        trip.status = TripStatus.queued
-
-
-def sweep_stuck_trips(
-    *, session: Session, settings: Settings, include_fresh: bool = False, limit: int = 1000
-) -> list[str]:
-    """Trips queued or processing for longer than ``stuck_after_s`` (a lost job, a killed
-    worker): marks them enqueued now and returns their ids to enqueue again."""
-    now = utcnow()
-    cutoff = now - timedelta(seconds=settings.stuck_after_s)
-    trips = repository.stuck(session, cutoff, include_fresh=include_fresh, limit=limit)
-    for t in trips:
-        t.enqueued_at = now
-    session.flush()
-    return [t.id for t in trips]

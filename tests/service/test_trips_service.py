@@ -1,31 +1,25 @@
 """Trips: stored whole before the job is sent, processed once, failed with a sentence when
-the engine refuses the recording, and found again by the sweep when stuck."""
+the engine refuses the recording (claims, leases, retries and the sweep: test_jobs.py)."""
 
 from __future__ import annotations
 
 import json
-from datetime import timedelta
 
 import pytest
 from sqlalchemy import func, select
 from sqlalchemy.orm import sessionmaker
 
 from app.core.config import Settings
-from app.core.db import make_engine, utcnow
+from app.core.db import make_engine
 from app.core.errors import Conflict
 from app.core.jobs import PROCESS_TRIP, Job, commit_and_dispatch, rollback_and_drop
 from app.core.runtime import EmbeddedWorker
 from app.importers.native import from_recording
 from app.simulator import paper_recording, paper_road
 from app.trips import repository
+from app.trips.jobs import run_trip_job
 from app.trips.models import Trip, TripUpload
-from app.trips.service import (
-    create_trip,
-    read_trip,
-    read_upload,
-    run_trip_job,
-    sweep_stuck_trips,
-)
+from app.trips.service import create_trip, read_trip, read_upload
 
 from .builders import parked_recording
 
@@ -131,54 +125,6 @@ def test_a_trip_is_processed_once_and_its_vehicle_learns(session, factory, devic
     out = read_trip(session=session, device=d, trip_id=trip.id)
     assert out.diagnostics is not None
     assert out.diagnostics.parts == 1  # a phone that stays in its holder
-
-
-def test_a_crash_puts_the_trip_back_and_gives_up_after_max_attempts(session, factory,
-                                                                    device_factory):
-    settings = Settings(database_url="sqlite://", max_attempts=2)
-    d = device_factory()
-    trip, _ = create_trip(session=session, device=d, upload=_upload(parked_recording()))
-    session.get(TripUpload, trip.id).data = b"not gzip at all"  # a damaged row
-    session.commit()
-    for _ in range(2):
-        with pytest.raises(Exception, match="gzip"):
-            run_trip_job(session_factory=factory, settings=settings, trip_id=trip.id)
-        session.refresh(trip)
-        assert trip.status == "queued"  # a retry may claim it again
-    assert run_trip_job(session_factory=factory, settings=settings, trip_id=trip.id) == "failed"
-    session.refresh(trip)
-    assert "after 2 attempts" in trip.error
-
-
-def test_claims_exclude_each_other_until_stale(session, device_factory):
-    d = device_factory()
-    trip, _ = create_trip(session=session, device=d, upload=_upload(parked_recording()))
-    now = utcnow()
-    stale = now - timedelta(minutes=10)
-    assert repository.claim(session, trip.id, now, stale) == 1
-    assert repository.claim(session, trip.id, now, stale) is None  # another worker has it
-    later = now + timedelta(minutes=11)
-    assert repository.claim(session, trip.id, later, later - timedelta(minutes=10)) == 2
-
-
-def test_the_sweep_finds_stuck_trips_once_per_period(session, device_factory, settings):
-    d = device_factory()
-    stuck, _ = create_trip(session=session, device=d, upload=_upload(parked_recording(), "a"))
-    fresh, _ = create_trip(session=session, device=d, upload=_upload(parked_recording(), "b"))
-    crashed, _ = create_trip(session=session, device=d,
-                             upload=_upload(parked_recording(), "c"))
-    long_ago = utcnow() - timedelta(seconds=settings.stuck_after_s + 60)
-    stuck.enqueued_at = long_ago
-    crashed.status, crashed.started_at, crashed.enqueued_at = "processing", long_ago, long_ago
-    session.flush()
-    ids = sweep_stuck_trips(session=session, settings=settings)
-    assert stuck.id in ids
-    assert crashed.id in ids
-    assert fresh.id not in ids
-    assert not {stuck.id, crashed.id} & set(sweep_stuck_trips(session=session,
-                                                              settings=settings))
-    # on start the embedded worker takes every queued trip, however fresh
-    assert fresh.id in sweep_stuck_trips(session=session, settings=settings, include_fresh=True)
 
 
 def test_jobs_are_sent_after_the_commit_and_dropped_on_rollback(sqlite_url):

@@ -1,0 +1,344 @@
+"""Processing trips as jobs: claims under a lease, heartbeats, retries, the sweep.
+
+Both ways to run use this module alone: the Celery task (``workers/tasks.py``) and the
+embedded worker (``app/core/runtime.py``) call :func:`run_trip_job`, and each runs one
+:class:`Sweeper`. The ``trips`` table is the task table; its rows move so:
+
+``queued`` → ``processing``
+    A worker *claims* the trip with one conditional UPDATE (:func:`claim`): it adds one
+    to ``attempts`` (that number is the worker's claim) and takes a lease until
+    ``lease_expires_at``, held by ``lease_owner``. Only a trip that is queued (and past
+    its backoff) or whose lease has lapsed can be claimed, so a job delivered twice, or
+    redelivered by the broker while the first worker still works, is dropped: a trip is
+    never processed twice at once.
+while processing
+    a :class:`Heartbeat` thread of the working process renews the lease every
+    ``heartbeat_s`` (for ``lease_s``).
+``processing`` → ``done`` / ``failed``
+    The transaction that stores the result starts with an UPDATE that finds the trip
+    processing under the same claim (:func:`hold_for_result`), and the row stays locked
+    until it commits; a worker that lost its lease (a zombie that wakes up after the
+    sweep took its trip back) changes nothing and stores no detection. A recording the
+    engine refuses ends failed with its sentence (:func:`fail`).
+``processing`` → ``queued`` (a crash)
+    Any other exception puts the trip back with a backoff (``retry_backoff_s`` times
+    ``retry_backoff_factor`` per attempt) in ``retry_at``; after ``max_attempts`` it ends
+    failed with a sentence (:func:`after_crash`).
+the sweep, every ``sweep_interval_s`` (:func:`sweep`)
+    takes back the trips whose lease lapsed (their worker died: queued again at once, or
+    failed after ``max_attempts``), and sends the jobs that are due: retries whose
+    backoff is over, and jobs sent more than ``stuck_after_s`` ago that no worker claimed
+    (lost with the broker).
+
+A worker killed while it processes a trip thus has it running again at most
+``lease_s + sweep_interval_s`` after its last heartbeat (35 s by default).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+from collections.abc import Callable
+from datetime import datetime, timedelta
+
+from sqlalchemy import and_, or_, select, update
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.core.config import Settings
+from app.core.db import utcnow
+from app.trips.models import Trip, TripStatus
+
+log = logging.getLogger(__name__)
+
+
+def owner_id() -> str:
+    """This process, as ``lease_owner`` names it: ``host:pid``."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def backoff_s(attempt: int, settings: Settings) -> float:
+    """The wait before the retry that follows crashed attempt number ``attempt`` (1, 2...)."""
+    wait = settings.retry_backoff_s * settings.retry_backoff_factor ** max(0, attempt - 1)
+    return min(wait, settings.retry_backoff_max_s)
+
+
+def crashed_sentence(attempts: int) -> str:
+    return (f"The trip could not be processed after {attempts} attempts (an internal error, "
+            "which has been logged).")
+
+
+def lost_sentence(attempts: int) -> str:
+    return (f"The trip could not be processed after {attempts} attempts: the worker processing "
+            "it stopped before it finished each time (killed, or out of memory).")
+
+
+def _holds(trip_id: str, claim: int):
+    return and_(Trip.id == trip_id, Trip.status == TripStatus.processing,
+                Trip.attempts == claim)
+
+
+def _lapsed(now: datetime):
+    return and_(Trip.status == TripStatus.processing,
+                or_(Trip.lease_expires_at.is_(None), Trip.lease_expires_at < now))
+
+
+def _update(session: Session, where, **values) -> int:
+    stmt = update(Trip).where(where).values(**values).execution_options(
+        synchronize_session=False)
+    return session.execute(stmt).rowcount
+
+
+# -- the lease ------------------------------------------------------------------------------
+
+def claim(session: Session, trip_id: str, *, settings: Settings, now: datetime | None = None,
+          owner: str | None = None) -> int | None:
+    """Make the trip processing under a new lease if it is queued and past its backoff, or
+    processing under a lease that lapsed; returns the attempt number (the claim), or None
+    when the trip is not there to take (done, failed, in backoff, or held by a live lease)."""
+    now = now or utcnow()
+    ready = and_(Trip.status == TripStatus.queued,
+                 or_(Trip.retry_at.is_(None), Trip.retry_at <= now))
+    stmt = (
+        update(Trip)
+        .where(Trip.id == trip_id, or_(ready, _lapsed(now)))
+        .values(status=TripStatus.processing, started_at=now, attempts=Trip.attempts + 1,
+                lease_expires_at=now + timedelta(seconds=settings.lease_s),
+                lease_owner=owner or owner_id(), retry_at=None)
+        .returning(Trip.attempts)
+        .execution_options(synchronize_session=False)
+    )
+    return session.execute(stmt).scalar_one_or_none()
+
+
+def renew(session: Session, trip_id: str, claim: int, *, settings: Settings,
+          now: datetime | None = None) -> bool:
+    """Extend the lease by ``lease_s`` from now; False when this claim no longer holds it."""
+    now = now or utcnow()
+    return _update(session, _holds(trip_id, claim),
+                   lease_expires_at=now + timedelta(seconds=settings.lease_s)) == 1
+
+
+def hold_for_result(session: Session, trip_id: str, claim: int,
+                    now: datetime | None = None) -> bool:
+    """The first statement of the transaction that stores a result: the trip becomes done
+    if, and only if, this claim still holds it (and its row stays locked until the commit).
+    False: the sweep or another worker took it; store nothing."""
+    return _update(session, _holds(trip_id, claim), status=TripStatus.done, error=None,
+                   finished_at=now or utcnow(), lease_expires_at=None) == 1
+
+
+def fail(session: Session, trip_id: str, claim: int, error: str,
+         now: datetime | None = None) -> bool:
+    """End the trip failed with ``error`` if this claim still holds it."""
+    return _update(session, _holds(trip_id, claim), status=TripStatus.failed, error=error,
+                   finished_at=now or utcnow(), lease_expires_at=None) == 1
+
+
+def after_crash(session: Session, trip_id: str, claim: int, *, settings: Settings,
+                now: datetime | None = None) -> str:
+    """After an attempt that crashed: "retrying" (queued again, not claimed before its
+    backoff is over) or, after ``max_attempts``, "failed" with a sentence. "lost" when this
+    claim no longer held the trip."""
+    now = now or utcnow()
+    if claim >= settings.max_attempts:
+        return "failed" if fail(session, trip_id, claim, crashed_sentence(claim), now) \
+            else "lost"
+    retry_at = now + timedelta(seconds=backoff_s(claim, settings))
+    held = _update(session, _holds(trip_id, claim), status=TripStatus.queued,
+                   retry_at=retry_at, lease_expires_at=None) == 1
+    return "retrying" if held else "lost"
+
+
+class Heartbeat:
+    """A thread that renews a claim's lease every ``heartbeat_s`` while the block runs.
+
+    ``lost`` is set when the lease was found taken (the process was too slow for its
+    lease, or the trip was taken back): the result will not be stored.
+    """
+
+    def __init__(self, *, session_factory: sessionmaker[Session], settings: Settings,
+                 trip_id: str, claim: int) -> None:
+        self.session_factory = session_factory
+        self.settings = settings
+        self.trip_id = trip_id
+        self.claim = claim
+        self.lost = threading.Event()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True,
+                                        name=f"pavetrace-heartbeat-{trip_id[:8]}")
+
+    def __enter__(self) -> Heartbeat:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.settings.heartbeat_s):
+            try:
+                with self.session_factory() as session:
+                    held = renew(session, self.trip_id, self.claim, settings=self.settings)
+                    session.commit()
+            except Exception:  # the database is away for a moment: the lease may still hold
+                log.exception("trip %s: could not renew the lease of attempt %d",
+                              self.trip_id, self.claim)
+                continue
+            if not held:
+                log.warning("trip %s: attempt %d lost its lease; its result will not be stored",
+                            self.trip_id, self.claim)
+                self.lost.set()
+                return
+
+
+# -- one attempt ----------------------------------------------------------------------------
+
+def run_trip_job(
+    *, session_factory: sessionmaker[Session], settings: Settings, trip_id: str
+) -> str:
+    """Process one trip by id: claim it, run the engine under a heartbeat, store the result
+    under the lease. Returns the outcome: "done"; "failed" (a recording the engine refuses,
+    with its sentence, or the last attempt crashed); "retrying" (the attempt crashed, a
+    retry follows its backoff); "skipped" (not claimed, or the lease was lost)."""
+    from app.engine import process_recording
+    from app.engine.recording import RecordingError
+    from app.trips.service import load_recording, store_result
+
+    with session_factory() as session:
+        attempt = claim(session, trip_id, settings=settings)
+        session.commit()
+    if attempt is None:
+        log.info("trip %s: not claimable (done, failed, waiting for a retry, or held by a live "
+                 "lease): this job is dropped", trip_id)
+        return "skipped"
+    if attempt > settings.max_attempts:  # a lapsed lease claimed directly, past the limit
+        with session_factory() as session:
+            failed = fail(session, trip_id, attempt, lost_sentence(attempt - 1))
+            session.commit()
+        return "failed" if failed else "skipped"
+    try:
+        with Heartbeat(session_factory=session_factory, settings=settings, trip_id=trip_id,
+                       claim=attempt) as beat:
+            with session_factory() as session:
+                recording = load_recording(session, session.get(Trip, trip_id))
+                session.rollback()
+            result = process_recording(recording)
+        if beat.lost.is_set():
+            return "skipped"
+        with session_factory() as session:
+            stored = store_result(session=session, settings=settings, trip_id=trip_id,
+                                  claim=attempt, recording=recording, result=result)
+            session.commit()
+        return "done" if stored else "skipped"
+    except RecordingError as exc:
+        with session_factory() as session:
+            failed = fail(session, trip_id, attempt, str(exc))
+            session.commit()
+        return "failed" if failed else "skipped"
+    except Exception:
+        log.exception("trip %s: attempt %d of %d crashed", trip_id, attempt,
+                      settings.max_attempts)
+        with session_factory() as session:
+            outcome = after_crash(session, trip_id, attempt, settings=settings)
+            session.commit()
+        return "skipped" if outcome == "lost" else outcome
+
+
+# -- the sweep ------------------------------------------------------------------------------
+
+def sweep(*, session: Session, settings: Settings, include_fresh: bool = False,
+          limit: int = 1000, now: datetime | None = None) -> list[str]:
+    """Take back the trips whose lease lapsed and find the jobs that are due; returns the
+    ids whose jobs to send once the session commits. ``include_fresh``: every queued trip
+    past its backoff, however recently its job was sent (the embedded worker's queue, in
+    memory, is empty after a restart)."""
+    now = now or utcnow()
+    lapsed = session.execute(
+        select(Trip.id, Trip.attempts, Trip.lease_owner).where(_lapsed(now))
+        .order_by(Trip.lease_expires_at).limit(limit).with_for_update(skip_locked=True)
+    ).all()
+    taken_back = []
+    for trip_id, attempts, owner in lapsed:
+        if attempts >= settings.max_attempts:
+            log.warning("trip %s: its worker %s stopped during attempt %d, the last one; failed",
+                        trip_id, owner, attempts)
+            _update(session, Trip.id == trip_id, status=TripStatus.failed,
+                    error=lost_sentence(attempts), finished_at=now, lease_expires_at=None)
+        else:
+            log.warning("trip %s: the lease of %s lapsed during attempt %d; taken back",
+                        trip_id, owner, attempts)
+            taken_back.append(trip_id)
+    if taken_back:
+        _update(session, Trip.id.in_(taken_back), status=TripStatus.queued, retry_at=now,
+                lease_expires_at=None)
+    never_claimed = Trip.retry_at.is_(None)
+    if not include_fresh:
+        never_claimed = and_(never_claimed,
+                             Trip.enqueued_at < now - timedelta(seconds=settings.stuck_after_s))
+    due = list(session.scalars(
+        select(Trip.id).where(Trip.status == TripStatus.queued,
+                              or_(Trip.retry_at <= now, never_claimed))
+        .order_by(Trip.enqueued_at).limit(limit).with_for_update(skip_locked=True)
+    ))
+    if due:
+        _update(session, Trip.id.in_(due), enqueued_at=now, retry_at=None)
+    return due
+
+
+class Sweeper:
+    """Runs :func:`sweep` every ``sweep_interval_s`` in a thread and sends the jobs it
+    finds with ``send`` (after the commit). ``take_turn`` says whether this process sweeps
+    this time (several Celery workers share one turn per interval through Redis)."""
+
+    def __init__(self, *, session_factory: sessionmaker[Session], settings: Settings,
+                 send: Callable[[str], None],
+                 take_turn: Callable[[], bool] | None = None) -> None:
+        self.session_factory = session_factory
+        self.settings = settings
+        self.send = send
+        self.take_turn = take_turn or (lambda: True)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def sweep_once(self, *, include_fresh: bool = False) -> list[str]:
+        with self.session_factory() as session:
+            ids = sweep(session=session, settings=self.settings, include_fresh=include_fresh)
+            session.commit()
+        for trip_id in ids:
+            try:
+                self.send(trip_id)
+            except Exception:  # the broker is down: sent again after stuck_after_s
+                log.exception("sweep: could not send the job of trip %s", trip_id)
+        if ids:
+            log.info("sweep: sent the jobs of %d trips", len(ids))
+        return ids
+
+    def start(self, *, include_fresh_first: bool = False) -> None:
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._loop, args=(include_fresh_first,),
+                                        name="pavetrace-sweep", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float | None = None) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+
+    def _loop(self, include_fresh: bool) -> None:
+        first = include_fresh
+        while True:
+            try:
+                if first or self.take_turn():
+                    self.sweep_once(include_fresh=first)
+                first = False
+            except Exception:
+                log.exception("the sweep failed; it runs again in %g s",
+                              self.settings.sweep_interval_s)
+            if self._stop.wait(self.settings.sweep_interval_s):
+                return
