@@ -2,11 +2,11 @@
 outer transaction rolled back after each test, the embedded app, and the production stack
 (PostgreSQL with PostGIS, Redis and a real ``pavetrace worker`` process).
 
-PostgreSQL and Redis are found at ``PAVETRACE_TEST_POSTGRES_URL`` (a maintenance
-database of a server where the tests may create databases; default the local
-server as ``postgres``) and ``PAVETRACE_TEST_REDIS_URL``. Without them the
-``postgres`` tests are skipped, unless ``PAVETRACE_TEST_REQUIRE_POSTGRES=1``
-(as ``.ci/run`` sets), which makes their absence a failure.
+PostgreSQL and Redis are throwaway servers started for the run on free ports of
+127.0.0.1, in a temporary folder, the first time a test needs them, and stopped at its
+end (``servers.py``); the machine's own servers are never used. The ``postgres`` tests
+are never skipped: without PostgreSQL's server binaries, PostGIS or ``redis-server``
+they fail, saying what is missing (``-m "not postgres"`` leaves them out).
 """
 
 from __future__ import annotations
@@ -29,45 +29,76 @@ from app.core.db import make_engine
 from app.core.runtime import migrate
 from app.devices.service import create_device
 
+from .servers import PG_TEMPLATE_DB, SERVERS, ServerUnavailable
+
 ROOT = Path(__file__).resolve().parents[2]
-PG_ADMIN_URL = os.environ.get(
-    "PAVETRACE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@localhost:5432/postgres"
-)
-REDIS_URL = os.environ.get("PAVETRACE_TEST_REDIS_URL", "redis://localhost:6379/13")
-REQUIRE_PG = os.environ.get("PAVETRACE_TEST_REQUIRE_POSTGRES") == "1"
 
 
 def _unavailable(reason: str):
-    if REQUIRE_PG:
-        pytest.fail(f"{reason} (PAVETRACE_TEST_REQUIRE_POSTGRES=1)")
-    pytest.skip(reason)
+    pytest.fail(reason, pytrace=False)
+
+
+def pg_admin_url() -> str:
+    """The maintenance database of the run's throwaway PostgreSQL (started on first use)."""
+    try:
+        return SERVERS.postgres_admin_url()
+    except ServerUnavailable as exc:
+        reason = str(exc)
+    _unavailable(reason)  # outside the except: the sentence alone, no traceback
+
+
+def redis_url() -> str:
+    """The database of the run's throwaway Redis (started on first use)."""
+    try:
+        return SERVERS.redis_url()
+    except ServerUnavailable as exc:
+        reason = str(exc)
+    _unavailable(reason)  # outside the except: the sentence alone, no traceback
+
+
+def __getattr__(name: str) -> str:
+    """``PG_ADMIN_URL`` and ``REDIS_URL``, as this module once had them, are the throwaway
+    servers' URLs."""
+    if name == "PG_ADMIN_URL":
+        return pg_admin_url()
+    if name == "REDIS_URL":
+        return redis_url()
+    raise AttributeError(name)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _throwaway_servers() -> Iterator[None]:
+    """Stops the throwaway servers that the run started, at its end."""
+    yield
+    SERVERS.stop()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """A ``postgres`` test that skips (for whatever reason) fails instead: they must run."""
+    outcome = yield
+    report = outcome.get_result()
+    if report.skipped and not hasattr(report, "wasxfail") and item.get_closest_marker("postgres"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
+        report.outcome = "failed"
+        report.longrepr = f"a postgres test must run, never be skipped; it skipped: {reason}"
 
 
 def fresh_postgres_database(name: str) -> str:
     """Drop and create database ``name`` on the test server, with PostGIS; returns its URL."""
-    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
+    admin_url = pg_admin_url()
+    admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
     try:
         with admin.connect() as conn:
             conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-            conn.execute(text(f'CREATE DATABASE "{name}"'))
-    except Exception as exc:  # no server: skip (or fail in CI)
-        _unavailable(f"PostgreSQL is not available at {PG_ADMIN_URL}: {exc.__class__.__name__}")
+            conn.execute(text(f'CREATE DATABASE "{name}" TEMPLATE "{PG_TEMPLATE_DB}"'))
     finally:
         admin.dispose()
-    url = make_url(PG_ADMIN_URL).set(database=name).render_as_string(hide_password=False)
-    eng = create_engine(url, isolation_level="AUTOCOMMIT")
-    try:
-        with eng.connect() as conn:
-            conn.execute(text("CREATE EXTENSION IF NOT EXISTS postgis"))
-    except Exception as exc:
-        _unavailable(f"PostGIS cannot be enabled on {name}: {exc}")
-    finally:
-        eng.dispose()
-    return url
+    return make_url(admin_url).set(database=name).render_as_string(hide_password=False)
 
 
 def drop_postgres_database(name: str) -> None:
-    admin = create_engine(PG_ADMIN_URL, isolation_level="AUTOCOMMIT")
+    admin = create_engine(pg_admin_url(), isolation_level="AUTOCOMMIT")
     try:
         with admin.connect() as conn:
             conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
@@ -76,15 +107,15 @@ def drop_postgres_database(name: str) -> None:
 
 
 def redis_available() -> None:
+    """Start the run's Redis if need be, and empty its database."""
     import redis
 
+    client = redis.Redis.from_url(redis_url())
     try:
-        client = redis.Redis.from_url(REDIS_URL, socket_connect_timeout=2)
         client.ping()
         client.flushdb()
+    finally:
         client.close()
-    except Exception as exc:
-        _unavailable(f"Redis is not available at {REDIS_URL}: {exc.__class__.__name__}")
 
 
 # -- databases for unit tests -------------------------------------------------------------
@@ -185,12 +216,13 @@ def worker_command() -> list[str]:
 def production_settings(tmp_path_factory) -> Iterator[Settings]:
     """PostgreSQL with PostGIS (a fresh database), Redis, and a real worker process."""
     redis_available()
+    broker = redis_url()
     name = f"pavetrace_test_stack_{os.getpid()}"
     url = fresh_postgres_database(name)
     migrate(url=url)
-    settings = Settings(database_url=url, broker_url=REDIS_URL, migrate_on_start=False,
+    settings = Settings(database_url=url, broker_url=broker, migrate_on_start=False,
                         sweep_interval_s=2.0, stuck_after_s=20.0)
-    env = {**os.environ, "PAVETRACE_DATABASE_URL": url, "PAVETRACE_BROKER_URL": REDIS_URL,
+    env = {**os.environ, "PAVETRACE_DATABASE_URL": url, "PAVETRACE_BROKER_URL": broker,
            "PAVETRACE_SWEEP_INTERVAL_S": "2", "PAVETRACE_STUCK_AFTER_S": "20",
            "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     log_path = tmp_path_factory.mktemp("worker") / "worker.log"
