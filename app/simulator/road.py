@@ -570,7 +570,8 @@ def tyre_envelope(distance_m: np.ndarray, elevation_m: np.ndarray,
     env = z.copy()  # offset 0: z + R - R
     n = z.size
     for j in range(1, m + 1):
-        drop = radius_m - np.sqrt(radius_m**2 - (j * dx) ** 2)
+        # j dx may round a hair past the radius: the circle's edge, not NaN
+        drop = radius_m - np.sqrt(max(radius_m**2 - (j * dx) ** 2, 0.0))
         np.maximum(env, padded[m + j:m + j + n] - drop, out=env)
         np.maximum(env, padded[m - j:m - j + n] - drop, out=env)
     return env
