@@ -16,7 +16,9 @@ database, and measures
    on SQLite the embedded worker keeps processing in the same process, as it would).
 
 PostgreSQL and Redis are found at ``PAVETRACE_TEST_POSTGRES_URL`` and
-``PAVETRACE_TEST_REDIS_URL`` (as for the tests). Prints one table.
+``PAVETRACE_TEST_REDIS_URL`` (default: the machine's own, on 5432 and 6379; the
+benchmark creates and drops databases there, unlike the test suite, which starts
+throwaway servers of its own). Prints one table.
 """
 
 from __future__ import annotations
