@@ -20,6 +20,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
@@ -28,6 +29,7 @@ from app.core.config import Settings
 from app.core.db import make_engine
 from app.core.runtime import migrate
 from app.devices.service import create_device
+from app.main import create_app
 
 from .servers import PG_TEMPLATE_DB, SERVERS, ServerUnavailable
 
@@ -243,3 +245,13 @@ def production_settings(tmp_path_factory) -> Iterator[Settings]:
             proc.kill()
             proc.wait(10)
         drop_postgres_database(name)
+
+
+@pytest.fixture(scope="module", params=["embedded", pytest.param("production",
+                                                                  marks=pytest.mark.postgres)])
+def stack_client(request) -> Iterator[TestClient]:
+    """A client of the whole app, once on the embedded default and once on the production
+    stack (PostgreSQL, Redis, a real worker)."""
+    name = "embedded_settings" if request.param == "embedded" else "production_settings"
+    with TestClient(create_app(request.getfixturevalue(name))) as c:
+        yield c

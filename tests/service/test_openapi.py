@@ -55,12 +55,9 @@ LIMA = (-12.05, -77.04)
 BOX = "-77.05,-12.06,-77.03,-12.04"
 
 
-@pytest.fixture(scope="module", params=["embedded", pytest.param("production",
-                                                                  marks=pytest.mark.postgres)])
-def client(request):
-    name = "embedded_settings" if request.param == "embedded" else "production_settings"
-    with TestClient(create_app(request.getfixturevalue(name))) as c:
-        yield c
+@pytest.fixture(scope="module")
+def client(stack_client):
+    return stack_client
 
 
 @pytest.fixture(scope="module")

@@ -48,6 +48,7 @@ from app.trips.models import Trip, TripUpload
 from app.trips.service import create_trip, read_upload
 
 from .builders import parked_recording
+from .conftest import wait_until
 from .phone import Phone
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -66,16 +67,6 @@ def long_drive():
                      pothole_depth_m=(0.04, 0.07), pothole_length_m=(0.6, 1.2))
     return simulate_trip(road, random_car(np.random.default_rng(7)), seed=3,
                          cruise_speed_mps=7.0).recording
-
-
-def _wait(predicate, timeout: float, what: str, interval: float = 0.05):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(interval)
-    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
 def _trip_row(factory, trip_id: str) -> Trip:
@@ -162,7 +153,7 @@ def _start_worker(settings: Settings, log_path: Path) -> subprocess.Popen:
             [sys.executable, "-m", "app.cli", "worker", "--concurrency", "1", "--loglevel",
              "info"], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
             start_new_session=True)
-    _wait(lambda: proc.poll() is not None or "ready." in log_path.read_text(),
+    wait_until(lambda: proc.poll() is not None or "ready." in log_path.read_text(),
           PROCESS_START_S, "the second worker to start", interval=0.2)
     if proc.poll() is not None:
         raise AssertionError(f"the worker exited: {log_path.read_text()[-2000:]}")
@@ -205,11 +196,11 @@ def test_a_worker_killed_mid_trip_is_done_by_another_within_90_s(stack, producti
     r = phone.upload(long_drive, "killed-worker", vehicle_id="car")
     assert r.status_code == 202, r.text
     trip_id = r.json()["trip_id"]
-    owner = _wait(lambda: _processing_owner(factory, trip_id), PROCESS_START_S,
+    owner = wait_until(lambda: _processing_owner(factory, trip_id), PROCESS_START_S,
                   "a worker to claim the trip")
     worker = _parent_worker(_pid_of(owner), production_settings.database_url)
     killed_at = _kill(worker)  # the whole worker: its pool process dies with it
-    _wait(lambda: _gone(_pid_of(owner)), 10, "the killed worker's pool process to die")
+    wait_until(lambda: _gone(_pid_of(owner)), 10, "the killed worker's pool process to die")
     row = _trip_row(factory, trip_id)
     assert (row.status, row.attempts) == ("processing", 1), "killed after the trip was done"
 
@@ -237,7 +228,7 @@ def test_the_redelivered_message_of_a_killed_pool_process_is_dropped(
     r = phone.upload(long_drive, "killed-pool-process", vehicle_id="car")
     assert r.status_code == 202, r.text
     trip_id = r.json()["trip_id"]
-    owner = _wait(lambda: _processing_owner(factory, trip_id), PROCESS_START_S,
+    owner = wait_until(lambda: _processing_owner(factory, trip_id), PROCESS_START_S,
                   "a worker to claim the trip")
     killed_at = _kill(_pid_of(owner))
     broker = redis.Redis.from_url(production_settings.broker_url)
@@ -247,7 +238,7 @@ def test_the_redelivered_message_of_a_killed_pool_process_is_dropped(
         def drained() -> bool:
             return _messages_of(broker, trip_id) == 0
 
-        _wait(drained, 30, "the redelivered message to be received and acknowledged",
+        wait_until(drained, 30, "the redelivered message to be received and acknowledged",
               interval=0.1)
         time.sleep(1.0)
         assert drained()
@@ -298,7 +289,7 @@ def _serve(database_url: str, port: int, log_path: Path) -> subprocess.Popen:
         except httpx.HTTPError:
             return False
 
-    _wait(up, PROCESS_START_S, "pavetrace serve to answer", interval=0.2)
+    wait_until(up, PROCESS_START_S, "pavetrace serve to answer", interval=0.2)
     return proc
 
 
@@ -316,7 +307,7 @@ def test_pavetrace_serve_killed_mid_trip_takes_it_back_when_started_again(tmp_pa
             r = phone.upload(long_drive, "killed-serve", vehicle_id="car")
             assert r.status_code == 202, r.text
             trip_id = r.json()["trip_id"]
-            owner = _wait(lambda: _processing_owner(factory, trip_id), PROCESS_START_S,
+            owner = wait_until(lambda: _processing_owner(factory, trip_id), PROCESS_START_S,
                           "the embedded worker to claim the trip")
             assert _pid_of(owner) == proc.pid
             killed_at = _kill(proc.pid)
@@ -365,7 +356,7 @@ def test_a_trip_that_always_crashes_ends_failed_after_max_attempts(tmp_path):
     try:
         started = time.monotonic()
         with TestClient(create_app(settings)):  # its sweep sends the queued trip on start
-            row = _wait(lambda: (t := _trip_row(factory, trip_id)).status == "failed" and t,
+            row = wait_until(lambda: (t := _trip_row(factory, trip_id)).status == "failed" and t,
                         30, "the trip to fail")
             failed_s = time.monotonic() - started
         assert row.attempts == 3

@@ -44,12 +44,9 @@ ROME = (41.9, 12.5)
 BOX = "12.49,41.89,12.52,41.92"
 
 
-@pytest.fixture(scope="module", params=["embedded", pytest.param("production",
-                                                                  marks=pytest.mark.postgres)])
-def client(request):
-    name = "embedded_settings" if request.param == "embedded" else "production_settings"
-    with TestClient(create_app(request.getfixturevalue(name))) as c:
-        yield c
+@pytest.fixture(scope="module")
+def client(stack_client):
+    return stack_client
 
 
 @pytest.fixture(scope="module")
