@@ -6,6 +6,7 @@ from __future__ import annotations
 from alembic import context
 
 # Every model must be imported so that the metadata is complete.
+from app.agencies import models as _agencies  # noqa: F401
 from app.anomalies import models as _anomalies  # noqa: F401
 from app.core.config import get_settings
 from app.core.db import Base, make_engine

@@ -1,0 +1,1 @@
+"""Agencies: API keys that let a road agency read the unpublished, single-device anomalies."""
