@@ -16,8 +16,10 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel
 from sqlalchemy import text
 
+from app.agencies.deps import AgencyRequestLog, show_request_log
 from app.anomalies.endpoints import router as anomalies_router
 from app.core.config import Settings, get_settings
+from app.core.cors import PublicReadCORS
 from app.core.deps import RuntimeDep
 from app.core.errors import EVERY_ROUTE, ErrorOut, error_response, install_error_handlers
 from app.core.middleware import AllowedHosts, BodySizeLimit
@@ -96,6 +98,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         docs_url=None,  # served below from the package's files, not a CDN
         redoc_url=None,
     )
+    app.add_middleware(AgencyRequestLog)
+    show_request_log()
+    if settings.cors_origins:  # the public read routes only (app/core/cors.py)
+        app.add_middleware(PublicReadCORS, origins=settings.cors_origins)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     if settings.allowed_hosts:  # added last, so it runs first: an unknown Host is refused at once
         app.add_middleware(AllowedHosts, hosts=settings.allowed_hosts)

@@ -6,11 +6,16 @@ from fastapi import APIRouter, Path, Query, Request
 from fastapi.responses import JSONResponse
 from starlette.datastructures import URL
 
+from app.agencies.deps import READER_UNAUTHORIZED, CurrentAgency, OptionalDevice
 from app.anomalies import service
 from app.anomalies.schemas import AnomalyCollection, AnomalyFeature, AnomalyType, feature
 from app.core.config import Settings
 from app.core.deps import SessionDep, SettingsDep
-from app.core.errors import error_response
+from app.core.errors import Unauthorized, error_response
+
+#: Both credentials are optional on the anomaly routes (OpenAPI says so with an empty
+#: requirement): without either, the published anomalies.
+ANONYMOUS_TOO = {"security": [{}]}
 
 router = APIRouter(prefix="/v1/anomalies", tags=["anomalies"])
 GEOJSON = "application/geo+json"
@@ -37,23 +42,41 @@ def own_url(request: Request, settings: Settings) -> URL:
 
 
 @router.get("", response_model=AnomalyCollection, response_class=GeoJSONResponse,
-            responses={422: error_response("A query parameter is wrong (bbox, type, limit, "
-                                           "offset, min_observations)")})
+            openapi_extra=ANONYMOUS_TOO,
+            responses={**READER_UNAUTHORIZED,
+                       422: error_response("A query parameter is wrong (bbox, type, limit, "
+                                           "offset, min_observations, mine)")})
 def list_anomalies(
     request: Request,
     session: SessionDep,
     settings: SettingsDep,
+    agency: CurrentAgency,
+    device: OptionalDevice,
     bbox: Annotated[str, Query(description="minLon,minLat,maxLon,maxLat (WGS 84)",
                                max_length=200)],
     type: Annotated[AnomalyType | None, Query()] = None,  # noqa: A002
     min_observations: Annotated[int | None, Query(ge=1, le=1_000_000)] = None,
+    mine: Annotated[bool, Query(
+        description="Only the anomalies this device's trips fed, published or not (needs "
+        "the device's Authorization: Bearer token)")] = False,
     limit: Annotated[int, Query(ge=1, le=10_000)] = 100,
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
 ) -> GeoJSONResponse:
-    """The public road anomalies in a bounding box, as a GeoJSON FeatureCollection."""
+    """The road anomalies in a bounding box, as a GeoJSON FeatureCollection.
+
+    Anyone sees the published ones: seen by trips of at least PAVETRACE_PUBLISH_MIN_DEVICES
+    distinct devices (2). An agency's X-API-Key shows every anomaly, however few devices
+    saw it (``min_observations`` still applies); ``mine=true`` with a device's token shows
+    only those that device's trips fed, however few devices saw them."""
     box = service.parse_bbox(bbox, settings)
+    if mine and device is None:
+        raise Unauthorized("mine=true shows the anomalies your device's trips fed: send the "
+                           "device's token as Authorization: Bearer.")
+    min_devices = None if (mine or agency) else service.publish_floor(settings)
     rows, matched = service.query_anomalies(session=session, bbox=box, type_=type,
                                             min_observations=min_observations,
+                                            min_devices=min_devices,
+                                            fed_by=device.id if mine else None,
                                             limit=limit, offset=offset)
     here = own_url(request, settings)
     links = [{"href": str(here), "rel": "self", "type": GEOJSON}]
@@ -66,10 +89,20 @@ def list_anomalies(
 
 
 @router.get("/{anomaly_id}", response_model=AnomalyFeature, response_class=GeoJSONResponse,
-            responses={404: error_response("There is no such anomaly"),
+            openapi_extra=ANONYMOUS_TOO,
+            responses={**READER_UNAUTHORIZED,
+                       404: error_response("There is no such anomaly, or it is not published "
+                                           "and neither an agency key nor a device whose trips "
+                                           "fed it asks"),
                        422: error_response("anomaly_id is not a whole number from 1 to 2^62")})
 def read_anomaly(
-    session: SessionDep, anomaly_id: Annotated[int, Path(ge=1, le=2**62)]
+    session: SessionDep, settings: SettingsDep, agency: CurrentAgency, device: OptionalDevice,
+    anomaly_id: Annotated[int, Path(ge=1, le=2**62)],
 ) -> GeoJSONResponse:
-    """One anomaly as a GeoJSON Feature."""
-    return GeoJSONResponse(feature(service.get_anomaly(session=session, anomaly_id=anomaly_id)))
+    """One anomaly as a GeoJSON Feature: a published one to anyone, any to an agency's
+    X-API-Key, and one its trips fed to a device's Authorization: Bearer token."""
+    anomaly = service.get_anomaly(
+        session=session, anomaly_id=anomaly_id,
+        min_devices=None if agency else service.publish_floor(settings),
+        device_id=device.id if device is not None else None)
+    return GeoJSONResponse(feature(anomaly))

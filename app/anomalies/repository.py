@@ -48,48 +48,60 @@ def in_bbox(stmt: Select, dialect: str, bbox: BBox) -> Select:
 
 
 def bbox_select(
-    dialect: str, bbox: BBox, *, type_: str | None = None, min_observations: int | None = None
+    dialect: str, bbox: BBox, *, type_: str | None = None, min_observations: int | None = None,
+    min_devices: int | None = None, fed_by: str | None = None,
 ) -> Select:
+    """The anomalies in the box: of ``type_``, seen by at least ``min_observations`` trips and
+    ``min_devices`` devices, and fed by a detection of device ``fed_by`` (each when given)."""
     stmt = in_bbox(select(Anomaly), dialect, bbox)
     if type_ is not None:
         stmt = stmt.where(Anomaly.type == type_)
     if min_observations is not None:
         stmt = stmt.where(Anomaly.observations >= min_observations)
+    if min_devices is not None:
+        stmt = stmt.where(Anomaly.devices >= min_devices)
+    if fed_by is not None:
+        stmt = stmt.where(Anomaly.id.in_(
+            select(Detection.anomaly_id).where(Detection.device_id == fed_by)))
     return stmt
 
 
-def page_select(dialect: str, bbox: BBox, *, type_: str | None = None,
-                min_observations: int | None = None, limit: int = 100, offset: int = 0) -> Select:
-    """One page of the box, in id order.
+def _unfiltered(filters: dict) -> bool:
+    return all(v is None for v in filters.values())
+
+
+def page_select(dialect: str, bbox: BBox, *, limit: int = 100, offset: int = 0,
+                **filters) -> Select:
+    """One page of the box, in id order (``filters`` those of :func:`bbox_select`).
 
     PostgreSQL orders on ``id + 0`` so that the planner takes the matches from the GiST
     index and sorts them (a few ms for a city's 10^4) rather than walking the primary key
     and testing every row; SQLite, without filters, pages the R*Tree's ids alone and reads
     only the page's rows."""
-    if dialect == "sqlite" and type_ is None and min_observations is None:
+    if dialect == "sqlite" and _unfiltered(filters):
         r = anomalies_rtree
         ids = select(r.c.id).where(*_in_rtree(bbox)).order_by(r.c.id).limit(limit).offset(offset)
         return select(Anomaly).where(Anomaly.id.in_(ids)).order_by(Anomaly.id)
-    stmt = bbox_select(dialect, bbox, type_=type_, min_observations=min_observations)
+    stmt = bbox_select(dialect, bbox, **filters)
     return stmt.order_by(Anomaly.id + 0).limit(limit).offset(offset)
 
 
-def count_select(dialect: str, bbox: BBox, *, type_: str | None = None,
-                 min_observations: int | None = None) -> Select:
+def count_select(dialect: str, bbox: BBox, **filters) -> Select:
     """How many anomalies the box holds (from the R*Tree alone on SQLite without filters)."""
-    if dialect == "sqlite" and type_ is None and min_observations is None:
+    if dialect == "sqlite" and _unfiltered(filters):
         return select(func.count()).select_from(anomalies_rtree).where(*_in_rtree(bbox))
-    stmt = bbox_select(dialect, bbox, type_=type_, min_observations=min_observations)
+    stmt = bbox_select(dialect, bbox, **filters)
     return select(func.count()).select_from(stmt.with_only_columns(Anomaly.id).subquery())
 
 
 def find_in_bbox(
     session: Session, bbox: BBox, *, type_: str | None = None, min_observations: int | None = None,
-    limit: int = 100, offset: int = 0,
+    min_devices: int | None = None, fed_by: str | None = None, limit: int = 100, offset: int = 0,
 ) -> tuple[list[Anomaly], int]:
     """One page of the anomalies in the box, ordered by id, and how many match in all."""
     dialect = session.get_bind().dialect.name
-    filters = {"type_": type_, "min_observations": min_observations}
+    filters = {"type_": type_, "min_observations": min_observations,
+               "min_devices": min_devices, "fed_by": fed_by}
     rows = list(session.scalars(page_select(dialect, bbox, limit=limit, offset=offset,
                                             **filters)))
     if offset == 0 and len(rows) < limit:
@@ -106,6 +118,12 @@ def candidates(session: Session, bbox: BBox, type_: str) -> list[Anomaly]:
 
 def detections_of(session: Session, anomaly_id: int) -> Sequence[Detection]:
     return session.scalars(select(Detection).where(Detection.anomaly_id == anomaly_id)).all()
+
+
+def fed_by(session: Session, anomaly_id: int, device_id: str) -> bool:
+    """Whether a detection of device ``device_id`` is part of the anomaly."""
+    return session.scalar(select(Detection.id).where(
+        Detection.anomaly_id == anomaly_id, Detection.device_id == device_id).limit(1)) is not None
 
 
 def detections_of_trip(session: Session, trip_id: str) -> Sequence[Detection]:

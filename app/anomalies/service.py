@@ -11,6 +11,12 @@ anomaly. An anomaly's position is the mean of its detections weighted by
 trips and its devices the distinct devices. A trip's detections are replaced as
 a whole in one transaction, so processing a trip twice never counts it twice.
 
+Publishing: an anomaly is shown to anyone only once trips of at least
+``PAVETRACE_PUBLISH_MIN_DEVICES`` distinct devices (2) have seen it, since anyone may
+register any number of devices but a script's single device must not paint a city
+with potholes. Below that it is kept, and shown only to an agency's key
+(``X-API-Key``) and to the devices whose trips fed it (``mine=true``).
+
 A detection whose feature was too short for its height to be resolved from the
 profile (``height_resolved`` False) keeps a height that is only an estimate of
 what the car felt. An anomaly's height is therefore the median over the
@@ -247,17 +253,34 @@ def parse_bbox(text_: str, settings: Settings) -> repository.BBox:
     return min_lon, min_lat, max_lon, max_lat
 
 
+def publish_floor(settings: Settings) -> int | None:
+    """The fewest distinct devices an anomaly needs to be shown to anyone (None: no floor)."""
+    return settings.publish_min_devices if settings.publish_min_devices > 1 else None
+
+
 def query_anomalies(
     *, session: Session, bbox: repository.BBox, type_: str | None, min_observations: int | None,
-    limit: int, offset: int,
+    limit: int, offset: int, min_devices: int | None = None, fed_by: str | None = None,
 ) -> tuple[list[Anomaly], int]:
-    """The anomalies in the box (ordered by id) and how many match."""
+    """The anomalies in the box (ordered by id) and how many match: those seen by at least
+    ``min_devices`` devices (the public floor, :func:`publish_floor`; None for an agency), or,
+    with ``fed_by``, those a detection of that device is part of."""
     return repository.find_in_bbox(session, bbox, type_=type_, min_observations=min_observations,
+                                   min_devices=min_devices, fed_by=fed_by,
                                    limit=limit, offset=offset)
 
 
-def get_anomaly(*, session: Session, anomaly_id: int) -> Anomaly:
+def get_anomaly(
+    *, session: Session, anomaly_id: int, min_devices: int | None = None,
+    device_id: str | None = None,
+) -> Anomaly:
+    """The anomaly, when the reader may see it: seen by at least ``min_devices`` devices, or
+    fed by a detection of ``device_id``. Else 404, with the sentence of an anomaly that does
+    not exist (an unpublished one is not told apart)."""
     anomaly = session.get(Anomaly, anomaly_id)
-    if anomaly is None:
-        raise NotFound(f"There is no anomaly {anomaly_id}.", field="anomaly_id")
-    return anomaly
+    if anomaly is not None and (
+        min_devices is None or anomaly.devices >= min_devices
+        or (device_id is not None and repository.fed_by(session, anomaly_id, device_id))
+    ):
+        return anomaly
+    raise NotFound(f"There is no anomaly {anomaly_id}.", field="anomaly_id")

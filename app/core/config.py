@@ -66,6 +66,30 @@ class Settings(BaseSettings):
     #: delivery, dropped too (its lease is live). Longer than any countdown Celery holds
     #: (Celery's documentation, "Redis: Visibility timeout").
     broker_visibility_timeout_s: float = Field(default=300.0, gt=0)
+    #: Days a trip's raw upload is kept after it was received; then the sweep drops it and
+    #: keeps the result (profile, anomalies, roughness). A trip whose upload was dropped can
+    #: never be processed again. 0: kept for ever.
+    raw_upload_retention_days: float = Field(default=30.0, ge=0)
+    #: How often the sweep looks for uploads past their retention (s): an hour, since a day's
+    #: precision is all the retention promises. While a batch comes back full it goes on at
+    #: every sweep (``sweep_interval_s``) until the backlog is gone.
+    raw_upload_retention_interval_s: float = Field(default=3600.0, gt=0)
+    #: Uploads dropped in one transaction: short enough that the sweep, which also takes back
+    #: lapsed leases, never stalls on it.
+    raw_upload_retention_batch: int = Field(default=200, ge=1, le=100_000)
+    #: Devices one client address may register (``POST /v1/devices``), in the rate notation
+    #: of the ``limits`` package ("10/hour", "100 per day"; empty: no limit). A phone registers
+    #: once; ten an hour leave room for a household or an office behind one address, and
+    #: reinstalls, but not for a script minting devices.
+    registration_rate_limit: str = "10/hour"
+    #: Uploads one device may send (``POST /v1/trips``), in the same notation. An app that
+    #: uploads every minute of driving sends 60 an hour; 120 leave room for its retries.
+    upload_rate_limit: str = "120/hour"
+    #: Proxies in front of the API that append the client's address to X-Forwarded-For. 0 (the
+    #: default): the header is ignored and the client address is the TCP peer's; N: the
+    #: address N entries from the right of X-Forwarded-For (the one the outermost trusted
+    #: proxy saw), since whatever a client writes there itself stands to the left.
+    trusted_proxy_hops: int = Field(default=0, ge=0, le=10)
     #: Threads of the embedded worker (used only without a broker).
     embedded_workers: int = Field(default=1, ge=1, le=16)
     #: Run the migrations when the API starts (the embedded default does).
@@ -89,6 +113,16 @@ class Settings(BaseSettings):
     decode_wait_s: float = Field(default=1.0, ge=0)
     #: The Retry-After of that 503 (s): a few times a 3-hour trip's decoding time.
     decode_retry_after_s: int = Field(default=5, ge=1)
+    #: Distinct devices whose trips must have seen an anomaly before it is published (shown
+    #: to anyone by ``GET /v1/anomalies``). One script can register any number of devices, but
+    #: one device alone cannot put a pothole on the public map; its own detections stay
+    #: visible to it (``mine=true``) and to agencies (``X-API-Key``).
+    publish_min_devices: int = Field(default=2, ge=1)
+    #: Origins whose browser pages may read the public routes (``/v1/anomalies...``,
+    #: ``/healthz``) across origins (CORS): ``*`` (the default: the map is public) or a
+    #: comma-separated list such as ``https://roads.example.gov``. Empty: no CORS headers.
+    #: The device routes never answer CORS.
+    cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=lambda: ["*"])
 
     @property
     def is_sqlite(self) -> bool:
@@ -110,6 +144,32 @@ class Settings(BaseSettings):
             return [h.strip() for h in text.split(",") if h.strip()]
         return value
 
+    @field_validator("cors_origins", mode="before")
+    @classmethod
+    def _split_origins(cls, value):
+        if isinstance(value, str):
+            text = value.strip()
+            if text.startswith("["):
+                return json.loads(text)
+            return [o.strip() for o in text.split(",") if o.strip()]
+        return value
+
+    @field_validator("cors_origins")
+    @classmethod
+    def _check_origins(cls, value: list[str]) -> list[str]:
+        for origin in value:
+            if origin == "*":
+                continue
+            parts = urlsplit(origin)
+            if parts.scheme not in ("http", "https") or not parts.netloc \
+                    or parts.path not in ("", "/") or parts.query or parts.fragment:
+                raise ValueError(
+                    f"PAVETRACE_CORS_ORIGINS holds {origin!r}; give * or origins as a browser "
+                    "sends them, scheme and host (and port) only: https://roads.example.gov")
+        if "*" in value and len(value) > 1:
+            raise ValueError("PAVETRACE_CORS_ORIGINS is * or a list of origins, not both")
+        return [o if o == "*" else o.rstrip("/").lower() for o in value]
+
     @field_validator("allowed_hosts")
     @classmethod
     def _lower_hosts(cls, value: list[str]) -> list[str]:
@@ -120,6 +180,21 @@ class Settings(BaseSettings):
                     f"PAVETRACE_ALLOWED_HOSTS holds {h!r}; give host names without scheme, port "
                     "or path (api.example.org, *.example.org or *)")
         return [h.lower() for h in value]
+
+    @field_validator("registration_rate_limit", "upload_rate_limit")
+    @classmethod
+    def _check_rate(cls, value: str, info) -> str:
+        from limits import parse
+
+        text = value.strip()
+        if text:
+            try:
+                parse(text)
+            except ValueError:
+                raise ValueError(
+                    f"PAVETRACE_{info.field_name.upper()} is {value!r}; give a rate such as "
+                    "10/hour or 120 per hour (empty: no limit)") from None
+        return text
 
     @field_validator("public_base_url")
     @classmethod
