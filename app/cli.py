@@ -1,4 +1,4 @@
-"""The ``pavetrace`` command: serve, worker, migrate, process, simulate."""
+"""The ``pavetrace`` command: serve, worker, migrate, agency-key, process, simulate."""
 
 from __future__ import annotations
 
@@ -136,6 +136,60 @@ def _migrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _agency_key(args: argparse.Namespace) -> int:
+    """``agency-key create NAME`` (prints the key, once), ``list``, ``revoke NAME``, on the
+    database of PAVETRACE_DATABASE_URL (the embedded default's is migrated first, as
+    ``pavetrace serve`` does)."""
+    from sqlalchemy.exc import IntegrityError, OperationalError, ProgrammingError
+
+    from app.agencies import service
+    from app.core.config import get_settings
+    from app.core.db import as_utc, make_engine, make_session_factory
+    from app.core.runtime import migrate
+
+    settings = get_settings()
+    if settings.should_migrate_on_start:
+        migrate(url=settings.database_url)
+    engine = make_engine(settings.database_url)
+    where = f"pavetrace agency-key {args.action}"
+    try:
+        with make_session_factory(engine)() as session:
+            if args.action == "create":
+                agency_key, key = service.create_key(session=session, name=args.name)
+                session.commit()
+                print(f"created the agency key {agency_key.name!r}; it is shown only now, "
+                      "and kept only as a hash:")
+                print(key)
+                print("send it as the X-API-Key header of GET /v1/anomalies")
+            elif args.action == "revoke":
+                agency_key = service.revoke_key(session=session, name=args.name)
+                session.commit()
+                print(f"revoked the agency key {agency_key.name!r}: it is refused from now on")
+            else:
+                keys = service.list_keys(session=session)
+                if not keys:
+                    print("(no agency key; pavetrace agency-key create NAME makes one)")
+                for k in keys:
+                    revoked = as_utc(k.revoked_at)
+                    state = f"revoked {revoked:%Y-%m-%d %H:%M} UTC" if revoked else "live"
+                    print(f"{k.name}\tcreated {as_utc(k.created_at):%Y-%m-%d %H:%M} UTC\t{state}")
+    except service.AgencyKeyError as exc:
+        print(f"{where}: {exc}", file=sys.stderr)
+        return 2
+    except IntegrityError:  # made at the same time by another command
+        print(f"{where}: there is already a key named {args.name.strip()!r}; choose another "
+              "name.", file=sys.stderr)
+        return 2
+    except (OperationalError, ProgrammingError) as exc:
+        why = " ".join(str(exc.orig).split())
+        print(f"{where}: the database cannot be used ({why}); is PAVETRACE_DATABASE_URL "
+              "right, and has pavetrace migrate run?", file=sys.stderr)
+        return 2
+    finally:
+        engine.dispose()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="pavetrace",
@@ -155,6 +209,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("migrate", help="bring the database schema up to date")
     p.set_defaults(func=_migrate)
+
+    p = sub.add_parser("agency-key", help="make, list and revoke the API keys of agencies",
+                       description="An agency's key (sent as X-API-Key) shows every anomaly, "
+                       "also those not yet published (seen by fewer than "
+                       "PAVETRACE_PUBLISH_MIN_DEVICES devices). Keys are kept only hashed.")
+    keys = p.add_subparsers(dest="action", required=True)
+    k = keys.add_parser("create", help="make a key and print it, once")
+    k.add_argument("name", help="who holds it (letters, digits, spaces, . _ @ -); the request "
+                   "log names it")
+    keys.add_parser("list", help="the keys' names, when each was made and revoked")
+    k = keys.add_parser("revoke", help="refuse a key from now on")
+    k.add_argument("name")
+    p.set_defaults(func=_agency_key)
 
     p = sub.add_parser("process", help="run the engine on one recording")
     p.add_argument("recording", help="the project's JSON, a Sensor Logger or phyphox export "
