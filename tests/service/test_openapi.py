@@ -29,6 +29,8 @@ from schemathesis.checks import (
 from schemathesis.core.failures import Failure, FailureGroup
 from sqlalchemy import delete, insert, select
 
+from app.agencies.models import AgencyKey
+from app.agencies.service import create_key
 from app.anomalies.models import Anomaly
 from app.core.config import Settings
 from app.importers.native import from_recording
@@ -72,18 +74,30 @@ def schema(spec):
     return schemathesis.openapi.from_dict(spec)
 
 
-def _an_anomaly(client) -> int:
-    """One public anomaly in LIMA's box (a row as the merge stores it)."""
+def _anomalies(client) -> tuple[int, int]:
+    """In LIMA's box, a published anomaly (seen by two devices) and one seen by one device
+    alone (rows as the merge stores them)."""
     seen = datetime(2026, 1, 2, 3, 4, 5, tzinfo=UTC)
     row = {"type": "speed_bump", "lat": LIMA[0], "lon": LIMA[1], "accuracy_m": 3.0,
            "detection_accuracy_m": 3.0, "height_m": 0.06, "length_m": 0.9, "confidence": 0.9,
-           "observations": 1, "devices": 1, "first_seen": seen, "last_seen": seen}
+           "observations": 2, "devices": 2, "first_seen": seen, "last_seen": seen}
+    lone = {**row, "lat": LIMA[0] + 1e-3, "observations": 1, "devices": 1}
     with client.app.state.runtime.session_factory() as s:
         s.execute(delete(Anomaly).where(Anomaly.lon == LIMA[1]))
-        s.execute(insert(Anomaly), [row])
-        anomaly_id = s.scalar(select(Anomaly.id).where(Anomaly.lon == LIMA[1]))
+        s.execute(insert(Anomaly), [row, lone])
+        ids = list(s.scalars(select(Anomaly.id).where(Anomaly.lon == LIMA[1])
+                             .order_by(Anomaly.lat)))
         s.commit()
-    return anomaly_id
+    return ids[0], ids[1]
+
+
+def _an_agency_key(client) -> dict[str, str]:
+    """The X-API-Key header of a new agency key."""
+    with client.app.state.runtime.session_factory() as s:
+        s.execute(delete(AgencyKey).where(AgencyKey.name == "openapi agency"))
+        _key, key = create_key(session=s, name="openapi agency")
+        s.commit()
+    return {"X-API-Key": key}
 
 
 @pytest.fixture(scope="module")
@@ -164,14 +178,27 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
          headers={"Authorization": "Basic b3BlbmFwaTpvcGVuYXBp"})
     call("GET", "/v1/vehicles/" + "v" * 101, headers=phone.headers)
 
-    # anomalies: 200 (GeoJSON, with a next link), 404, 422
-    anomaly_id = _an_anomaly(client)
+    # anomalies: 200 (GeoJSON, with a next link; an agency's and a device's own), 401, 404, 422
+    anomaly_id, lone_id = _anomalies(client)
+    agency = _an_agency_key(client)
     call("GET", f"/v1/anomalies?bbox={BOX}&limit=1&type=speed_bump")
+    assert answers[-1].json()["numberMatched"] == 1  # the lone one is not published
+    call("GET", f"/v1/anomalies?bbox={BOX}&limit=1&min_observations=1", headers=agency)
+    assert answers[-1].json()["numberMatched"] == 2
+    call("GET", f"/v1/anomalies?bbox={BOX}&mine=true", headers=phone.headers)
+    call("GET", f"/v1/anomalies?bbox={BOX}&mine=true")
+    call("GET", f"/v1/anomalies?bbox={BOX}", headers={"X-API-Key": "not-a-key"})
+    call("GET", f"/v1/anomalies?bbox={BOX}&mine=true",
+         headers={"Authorization": "Bearer not-a-token"})
     call("GET", "/v1/anomalies?bbox=-58.5,-34.7,-58.3,-34.5")
     call("GET", "/v1/anomalies?bbox=7,45,6,46")
     call("GET", "/v1/anomalies")
-    call("GET", f"/v1/anomalies?bbox={BOX}&limit=0&offset=-1")
+    call("GET", f"/v1/anomalies?bbox={BOX}&limit=0&offset=-1&mine=maybe")
     call("GET", f"/v1/anomalies/{anomaly_id}")
+    call("GET", f"/v1/anomalies/{lone_id}")
+    assert answers[-1].status_code == 404
+    call("GET", f"/v1/anomalies/{lone_id}", headers=agency)
+    call("GET", f"/v1/anomalies/{lone_id}", headers={"X-API-Key": "not-a-key"})
     call("GET", "/v1/anomalies/987654321")
     call("GET", "/v1/anomalies/abc")
 

@@ -65,10 +65,9 @@ def _result():
     return trip_result(anomalies, roughness=roughness, diagnostics=diagnostics)
 
 
-@pytest.fixture
-def stored(session, settings):
-    """The result stored by the worker's own function; a device and its token."""
-    device, token = create_device(session=session, label="results")
+def _store(session, settings, label: str):
+    """The result stored by the worker's own function for a new device; the trip, the token."""
+    device, token = create_device(session=session, label=label)
     trip = Trip(device_id=device.id, client_trip_id="results", status="processing",
                 source="pavetrace-json", notes=[], start_time_known=True, attempts=1)
     session.add(trip)
@@ -77,6 +76,12 @@ def stored(session, settings):
                         recording=parked_recording(start_unix_s=T0), result=_result())
     session.flush()
     return trip, token
+
+
+@pytest.fixture
+def stored(session, settings):
+    """The result stored by the worker's own function; a device and its token."""
+    return _store(session, settings, "results")
 
 
 @pytest.fixture
@@ -115,7 +120,8 @@ def test_the_trip_shows_severity_resolution_coverage_and_diagnostics(stored, cli
     assert body["warnings"] == [WARNING]
 
 
-def test_the_public_geojson_shows_severity_and_resolution(stored, client):
+def test_the_public_geojson_shows_severity_and_resolution(stored, client, session, settings):
+    _store(session, settings, "results, a second driver")  # published once two devices saw it
     (lat0, lon0), (lat1, lon1) = north(300), north(700)
     r = client.get(f"/v1/anomalies?bbox={lon0 - 1e-3},{lat0},{lon1 + 1e-3},{lat1}")
     assert r.status_code == 200, r.text

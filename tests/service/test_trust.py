@@ -179,9 +179,10 @@ def test_an_export_keyed_by_the_query_conflicts_when_the_file_differs(client):
 # -- 3. links and hosts ------------------------------------------------------------------
 
 def _anomalies(session_factory, n: int, seen: datetime) -> list[int]:
+    """``n`` published anomalies (seen by two devices) near ROME, as the merge stores them."""
     rows = [{"type": "pothole", "lat": ROME[0] + i * 1e-4, "lon": ROME[1], "accuracy_m": 3.0,
              "detection_accuracy_m": 3.0, "height_m": -0.04, "length_m": 0.8,
-             "confidence": 0.9, "observations": 1, "devices": 1, "first_seen": seen,
+             "confidence": 0.9, "observations": 2, "devices": 2, "first_seen": seen,
              "last_seen": seen + timedelta(hours=30), "updated_at": seen}
             for i in range(n)]
     with session_factory() as s:
