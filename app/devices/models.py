@@ -17,3 +17,6 @@ class Device(Base):
     token_hash: Mapped[str] = mapped_column(String(64), unique=True)
     label: Mapped[str | None] = mapped_column(String(200))
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    #: When the device was revoked (``DELETE /v1/devices/me``): its token no longer works, and
+    #: no token ever will again; its trips and their detections stay.
+    revoked_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))

@@ -15,6 +15,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    text,
 )
 from sqlalchemy.orm import Mapped, mapped_column
 
@@ -35,6 +36,8 @@ class Trip(Base):
     __table_args__ = (
         UniqueConstraint("device_id", "client_trip_id"),
         Index("ix_trips_status_enqueued_at", "status", "enqueued_at"),
+        #: GET /v1/trips: a device's trips, newest first.
+        Index("ix_trips_device_id_uploaded_at", "device_id", "uploaded_at"),
     )
 
     id: Mapped[str] = mapped_column(String(36), primary_key=True, default=new_id)
@@ -67,15 +70,26 @@ class Trip(Base):
     retry_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     distance_m: Mapped[float | None] = mapped_column(Float)
     duration_s: Mapped[float | None] = mapped_column(Float)
+    #: Anomalies the engine found on the trip (published or not); None until it is done.
+    anomaly_count: Mapped[int | None] = mapped_column(Integer)
     #: The result shown by GET /v1/trips/{id}: vehicle, anomalies, roughness.
     result: Mapped[dict | None] = mapped_column(JSON)
 
 
 class TripUpload(Base):
     """The upload exactly as received, gzip-compressed (the received gzip body itself when
-    it came with ``Content-Encoding: gzip``); size and hash are of the decompressed bytes."""
+    it came with ``Content-Encoding: gzip``); size and hash are of the decompressed bytes.
+
+    After ``PAVETRACE_RAW_UPLOAD_RETENTION_DAYS`` the sweep drops the bytes (``data``
+    becomes empty, ``dropped_at`` says when); the row stays, so that its hash still tells a
+    retry of the same body from another trip."""
 
     __tablename__ = "trip_uploads"
+    #: The uploads still kept: what the retention step of the sweep looks through.
+    __table_args__ = (
+        Index("ix_trip_uploads_kept", "trip_id", sqlite_where=text("dropped_at IS NULL"),
+              postgresql_where=text("dropped_at IS NULL")),
+    )
 
     trip_id: Mapped[str] = mapped_column(
         String(36), ForeignKey("trips.id", ondelete="CASCADE"), primary_key=True
@@ -85,6 +99,8 @@ class TripUpload(Base):
     size_bytes: Mapped[int] = mapped_column(Integer)
     sha256: Mapped[str] = mapped_column(String(64))
     data: Mapped[bytes] = mapped_column(LargeBinary)
+    #: When the sweep dropped ``data`` (past the retention); None while it is kept.
+    dropped_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
 
 
 class TripProfile(Base):
