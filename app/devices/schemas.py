@@ -12,3 +12,9 @@ class DeviceCreate(BaseModel):
 class DeviceCreated(BaseModel):
     device_id: str
     token: str = Field(description="Shown this once; the service keeps only its SHA-256 hash.")
+
+
+class DeviceToken(BaseModel):
+    device_id: str
+    token: str = Field(description="The device's new token, shown this once; the one before "
+                       "it no longer works.")
