@@ -3,14 +3,16 @@ from __future__ import annotations
 import time
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Query, Request
+from fastapi import APIRouter, Path, Query, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
-from app.core.deps import CurrentDevice, RuntimeDep, SessionDep
+from app.anomalies.endpoints import own_url
+from app.core.deps import CurrentDevice, RuntimeDep, SessionDep, SettingsDep
 from app.core.errors import RETRY_AFTER, UNAUTHORIZED, error_response
+from app.core.ratelimit import UPLOADS_LIMITED, RateLimitedDevice
 from app.trips import service
-from app.trips.schemas import ProfileOut, TripAccepted, TripOut
+from app.trips.schemas import ProfileOut, TripAccepted, TripOut, TripPage
 
 router = APIRouter(prefix="/v1/trips", tags=["trips"])
 
@@ -47,6 +49,7 @@ _UPLOAD_RESPONSES = {
                         "accept, or a Content-Encoding other than gzip"),
     422: error_response("Something in the trip or the query is wrong (the sentence says what, "
                         "field where)"),
+    **UPLOADS_LIMITED,
     503: error_response(
         "The process is decoding as many uploads as it may at once "
         "(PAVETRACE_MAX_CONCURRENT_DECODES); send it again after Retry-After seconds",
@@ -62,7 +65,7 @@ _BAD_TRIP_ID = {422: error_response("trip_id is longer than 64 characters")}
 async def upload_trip(
     request: Request,
     session: SessionDep,
-    device: CurrentDevice,
+    device: RateLimitedDevice,
     runtime: RuntimeDep,
     vehicle_id: Annotated[str | None, Query(min_length=1, max_length=100)] = None,
     wheelbase_m: Annotated[float | None, Query(ge=1.0, le=8.0)] = None,
@@ -71,7 +74,7 @@ async def upload_trip(
 ) -> JSONResponse:
     """Upload a trip: stored raw before the 202, processed in the background. The same
     client_trip_id with the same body is a retry (200, the same trip); with another body it is
-    refused (409)."""
+    refused (409). At most PAVETRACE_UPLOAD_RATE_LIMIT (120 an hour) from one device."""
     body = await request.body()
     # Decoding is CPU-bound: in a worker thread (the event loop keeps answering), and no more
     # of them at once than the process's decoding slots.
@@ -90,6 +93,28 @@ async def upload_trip(
     )
 
 
+@router.get("", response_model=TripPage,
+            responses={**UNAUTHORIZED, 422: error_response("limit or offset is out of range")})
+def list_trips(
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    device: CurrentDevice,
+    limit: Annotated[int, Query(ge=1, le=10_000)] = 100,
+    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+) -> TripPage:
+    """The device's trips, newest first, paged as GET /v1/anomalies is (limit, offset,
+    numberMatched, numberReturned, a next link while there are more)."""
+    rows, matched = service.list_trips(session=session, device=device, limit=limit,
+                                       offset=offset)
+    here = own_url(request, settings)
+    links = [{"href": str(here), "rel": "self", "type": "application/json"}]
+    if offset + len(rows) < matched:
+        nxt = here.include_query_params(offset=offset + len(rows), limit=limit)
+        links.append({"href": str(nxt), "rel": "next", "type": "application/json"})
+    return TripPage(trips=rows, numberMatched=matched, numberReturned=len(rows), links=links)
+
+
 @router.get("/{trip_id}", response_model=TripOut,
             responses={**UNAUTHORIZED, **_NOT_YOURS, **_BAD_TRIP_ID})
 def read_trip(session: SessionDep, device: CurrentDevice, trip_id: TripId) -> TripOut:
@@ -104,3 +129,14 @@ def read_trip(session: SessionDep, device: CurrentDevice, trip_id: TripId) -> Tr
 def read_profile(session: SessionDep, device: CurrentDevice, trip_id: TripId) -> ProfileOut:
     """The trip's estimated road profile on its distance grid."""
     return service.read_profile(session=session, device=device, trip_id=trip_id)
+
+
+@router.delete("/{trip_id}", status_code=204, response_class=Response,
+               responses={**UNAUTHORIZED, **_NOT_YOURS, **_BAD_TRIP_ID})
+def delete_trip(session: SessionDep, settings: SettingsDep, device: CurrentDevice,
+                trip_id: TripId) -> Response:
+    """Delete the trip: its upload, profile and result, and its detections, the anomalies
+    they fed recomputed without them (one left with none disappears). A trip being processed
+    is deleted too; its worker then stores nothing."""
+    service.delete_trip(session=session, settings=settings, device=device, trip_id=trip_id)
+    return Response(status_code=204)

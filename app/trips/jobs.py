@@ -32,6 +32,10 @@ the sweep, every ``sweep_interval_s`` (:func:`sweep`)
 
 A worker killed while it processes a trip thus has it running again at most
 ``lease_s + sweep_interval_s`` after its last heartbeat (35 s by default).
+
+The sweep also drops raw uploads past their retention (:func:`drop_expired_uploads`):
+every ``raw_upload_retention_interval_s``, at most ``raw_upload_retention_batch`` at a time
+(again at the next sweep while a batch comes back full), only of trips done or failed.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ import logging
 import os
 import socket
 import threading
+import time
 from collections.abc import Callable
 from datetime import datetime, timedelta
 
@@ -48,6 +53,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.config import Settings
 from app.core.db import utcnow
+from app.trips import repository
 from app.trips.models import Trip, TripStatus
 
 log = logging.getLogger(__name__)
@@ -288,6 +294,19 @@ def sweep(*, session: Session, settings: Settings, include_fresh: bool = False,
     return due
 
 
+def drop_expired_uploads(*, session: Session, settings: Settings,
+                         now: datetime | None = None) -> list[str]:
+    """The retention step: drop the raw bytes of at most ``raw_upload_retention_batch``
+    uploads received more than ``raw_upload_retention_days`` before ``now``, of trips done or
+    failed (their results stay); returns those trips' ids. Nothing with a retention of 0."""
+    if settings.raw_upload_retention_days <= 0:
+        return []
+    now = now or utcnow()
+    cutoff = now - timedelta(days=settings.raw_upload_retention_days)
+    return repository.drop_uploads_before(session, cutoff, now=now,
+                                          limit=settings.raw_upload_retention_batch)
+
+
 class Sweeper:
     """Runs :func:`sweep` every ``sweep_interval_s`` in a thread and sends the jobs it
     finds with ``send`` (after the commit). ``take_turn`` says whether this process sweeps
@@ -302,6 +321,31 @@ class Sweeper:
         self.take_turn = take_turn or (lambda: True)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        #: When (time.monotonic) the retention step is due next: at the first sweep.
+        self._retention_due = 0.0
+
+    def drop_expired_uploads(self, *, now: datetime | None = None) -> int:
+        """One batch of the retention step, committed; returns how many uploads it dropped."""
+        with self.session_factory() as session:
+            ids = drop_expired_uploads(session=session, settings=self.settings, now=now)
+            session.commit()
+        if ids:
+            log.info("sweep: dropped the raw uploads of %d trips past their retention of "
+                     "%g days", len(ids), self.settings.raw_upload_retention_days)
+        return len(ids)
+
+    def _retention_if_due(self) -> None:
+        if time.monotonic() < self._retention_due:
+            return
+        self._retention_due = time.monotonic() + self.settings.raw_upload_retention_interval_s
+        try:
+            dropped = self.drop_expired_uploads()
+        except Exception:
+            log.exception("sweep: the retention step failed; it runs again in %g s",
+                          self.settings.raw_upload_retention_interval_s)
+            return
+        if dropped >= self.settings.raw_upload_retention_batch:  # more wait: next sweep
+            self._retention_due = 0.0
 
     def sweep_once(self, *, include_fresh: bool = False) -> list[str]:
         with self.session_factory() as session:
@@ -336,6 +380,7 @@ class Sweeper:
             try:
                 if first or self.take_turn():
                     self.sweep_once(include_fresh=first)
+                    self._retention_if_due()
                 first = False
             except Exception:
                 log.exception("the sweep failed; it runs again in %g s",

@@ -136,6 +136,12 @@ class TripOut(BaseModel):
         "done (and for trips processed before diagnostics were kept)")
     warnings: list[str] = Field(description="Sentences about what could not be trusted or "
                                 "found, and what was left out")
+    upload_kept: bool = Field(
+        default=True, description="Whether the raw upload is still kept. It is dropped "
+        "PAVETRACE_RAW_UPLOAD_RETENTION_DAYS (30) after it was received, the result kept; "
+        "a trip whose upload was dropped can never be processed again")
+    upload_dropped_at: datetime | None = Field(
+        default=None, description="When the raw upload was dropped; null while it is kept")
 
 
 class ProfileOut(BaseModel):
@@ -143,3 +149,40 @@ class ProfileOut(BaseModel):
     elevation_m: list[float | None]
     lat: list[float | None]
     lon: list[float | None]
+
+
+class TripSummary(BaseModel):
+    """One trip in ``GET /v1/trips``: what it is, without its result."""
+
+    trip_id: str
+    client_trip_id: str
+    status: Literal["queued", "processing", "done", "failed"]
+    source: str = Field(description="The upload's format (pavetrace-json, or the phone app's)")
+    uploaded_at: datetime = Field(description="When the upload was received")
+    finished_at: datetime | None = Field(description="When processing ended (done or failed)")
+    duration_s: float | None = Field(description="The recording's duration (s)")
+    distance_m: float | None = Field(description="The distance driven (m), once done")
+    anomalies: int | None = Field(
+        description="Anomalies the engine found on the trip, published or not; null until it "
+        "is done")
+    anomalies_published: int = Field(
+        description="Of those, the detections merged into the anomaly map (the ones further "
+        "than PAVETRACE_PRIVACY_MARGIN_M from the trip's start and end)")
+    upload_kept: bool = Field(description="Whether the raw upload is still kept (see "
+                              "GET /v1/trips/{trip_id})")
+
+
+class TripLink(BaseModel):
+    href: str = Field(description="Under PAVETRACE_PUBLIC_BASE_URL when it is set, else "
+                      "relative (/v1/trips?...)")
+    rel: Literal["self", "next"]
+    type: Literal["application/json"]
+
+
+class TripPage(BaseModel):
+    """A page of the device's trips, newest first (by the time they were received)."""
+
+    trips: list[TripSummary]
+    numberMatched: int = Field(description="The device's trips in all")  # noqa: N815
+    numberReturned: int = Field(description="The trips on this page")  # noqa: N815
+    links: list[TripLink] = Field(description="self, and next while there are more")

@@ -16,6 +16,7 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from app.anomalies import repository as anomalies_repository
 from app.anomalies import service as anomalies_service
 from app.core.config import Settings
 from app.core.db import as_utc, utcnow
@@ -38,7 +39,7 @@ from app.importers.native import NativeTrip, to_recording
 from app.trips import repository
 from app.trips.jobs import hold_for_result
 from app.trips.models import Trip, TripProfile, TripStatus, TripUpload
-from app.trips.schemas import ProfileOut, TripOut
+from app.trips.schemas import ProfileOut, TripOut, TripSummary
 from app.vehicles import service as vehicles_service
 from app.vehicles.models import Vehicle
 
@@ -263,7 +264,8 @@ def get_trip(*, session: Session, device: Device, trip_id: str) -> Trip:
     return trip
 
 
-def trip_out(trip: Trip, vehicle_external_id: str | None) -> TripOut:
+def trip_out(trip: Trip, vehicle_external_id: str | None,
+             upload_dropped_at: datetime | None = None, upload_kept: bool = True) -> TripOut:
     result = trip.result or {}
     vehicle = result.get("vehicle")
     if vehicle is not None:
@@ -275,13 +277,64 @@ def trip_out(trip: Trip, vehicle_external_id: str | None) -> TripOut:
         distance_m=trip.distance_m, duration_s=trip.duration_s, vehicle=vehicle,
         anomalies=result.get("anomalies", []), roughness=result.get("roughness", []),
         diagnostics=result.get("diagnostics"), warnings=result.get("warnings", []),
+        upload_kept=upload_kept, upload_dropped_at=as_utc(upload_dropped_at),
     )
+
+
+def _uploads(session: Session, trip_ids: list[str]) -> dict[str, tuple[bool, datetime | None]]:
+    """Whether each trip's raw upload is kept, and when it was dropped."""
+    found = repository.dropped_at(session, trip_ids)
+    return {t: (t in found and found[t] is None, found.get(t)) for t in trip_ids}
 
 
 def read_trip(*, session: Session, device: Device, trip_id: str) -> TripOut:
     trip = get_trip(session=session, device=device, trip_id=trip_id)
     vehicle = session.get(Vehicle, trip.vehicle_id) if trip.vehicle_id is not None else None
-    return trip_out(trip, vehicle.external_id if vehicle else None)
+    kept, dropped = _uploads(session, [trip.id])[trip.id]
+    return trip_out(trip, vehicle.external_id if vehicle else None, upload_dropped_at=dropped,
+                    upload_kept=kept)
+
+
+def list_trips(*, session: Session, device: Device, limit: int,
+               offset: int) -> tuple[list[TripSummary], int]:
+    """A page of the device's trips, newest first, and how many it has in all."""
+    rows, matched = repository.page_of_device(session, device.id, limit=limit, offset=offset)
+    ids = [t.id for t in rows]
+    published = repository.published_counts(session, ids)
+    uploads = _uploads(session, ids)
+    return [TripSummary(
+        trip_id=t.id, client_trip_id=t.client_trip_id, status=t.status, source=t.source,
+        uploaded_at=as_utc(t.uploaded_at), finished_at=as_utc(t.finished_at),
+        duration_s=t.duration_s, distance_m=t.distance_m, anomalies=t.anomaly_count,
+        anomalies_published=published.get(t.id, 0), upload_kept=uploads[t.id][0],
+    ) for t in rows], matched
+
+
+def delete_trip(*, session: Session, settings: Settings, device: Device, trip_id: str) -> None:
+    """Delete the device's trip (404 for anyone else's): its upload, profile and result go,
+    its detections leave the anomalies they fed (each recomputed from the detections left;
+    one left with none is deleted), and its estimate leaves its vehicle's median.
+
+    The trip's row is locked first. A worker storing the trip's result holds that lock from
+    its first UPDATE (:func:`app.trips.jobs.hold_for_result`) to its commit, so the delete
+    waits for it and then takes out what it stored; a worker that stores after the delete
+    finds no row under its claim and stores nothing. The anomalies are changed under the
+    same advisory locks as a merge (on PostgreSQL), so that a merge of another trip at the
+    same place never recomputes one from detections this delete has taken out."""
+    trip = repository.lock(session, trip_id)
+    if trip is None or trip.device_id != device.id:
+        raise NotFound(f"This device has no trip {trip_id!r}.", field="trip_id")
+    detections = anomalies_repository.detections_of_trip(session, trip.id)
+    anomalies_service._lock_cells(session, list(detections), settings)
+    touched = anomalies_service.remove_trip_detections(session=session, trip_id=trip.id)
+    anomalies_service.drop_empty(session, touched)
+    if trip.vehicle_id is not None:
+        vehicles_service.forget_trip(session=session, vehicle_id=trip.vehicle_id,
+                                     trip_id=trip.id)
+    repository.delete_trip_rows(session, trip.id)
+    session.flush()
+    log.info("trip %s of device %s deleted; %d anomalies it fed recomputed", trip.id,
+             device.id, len(touched))
 
 
 def read_profile(*, session: Session, device: Device, trip_id: str) -> ProfileOut:
@@ -334,9 +387,18 @@ def profile_blob(result: TripResult) -> bytes:
     return zlib.compress(json.dumps(body, separators=(",", ":")).encode(), 6)
 
 
-def load_recording(session: Session, trip: Trip) -> Recording:
-    """Import the stored upload again and give it the vehicle's prior (VehicleHints)."""
+def load_recording(session: Session, trip: Trip | None) -> Recording:
+    """Import the stored upload again and give it the vehicle's prior (VehicleHints).
+    A trip deleted meanwhile, or whose upload was dropped after its retention, cannot be
+    processed (RecordingError: the attempt ends, and stores nothing on a deleted trip)."""
+    if trip is None:
+        raise RecordingError("The trip was deleted.", "trip_id")
     upload = session.get(TripUpload, trip.id)
+    if upload is not None and upload.dropped_at is not None:
+        raise RecordingError(
+            "The trip's raw upload was dropped after its retention "
+            "(PAVETRACE_RAW_UPLOAD_RETENTION_DAYS), so it cannot be processed again; its "
+            "result is kept.", "body")
     if upload is None:
         raise RecordingError("The trip's upload is missing.", "body")
     try:
@@ -391,6 +453,7 @@ def store_result(
         vehicles_service.record_estimate(session=session, vehicle_id=trip.vehicle_id,
                                          trip_id=trip.id, parameters=result.vehicle)
     trip.result = result_json(result, {s.seq for s in sightings}, t0)
+    trip.anomaly_count = len(trip.result["anomalies"])
     profile = session.get(TripProfile, trip.id)
     if profile is None:
         session.add(TripProfile(trip_id=trip.id, data=profile_blob(result)))

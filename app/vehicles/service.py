@@ -92,6 +92,17 @@ def record_estimate(
     return vehicle
 
 
+def forget_trip(*, session: Session, vehicle_id: int, trip_id: str) -> None:
+    """Take a deleted trip's estimate out of its vehicle: the median over the others."""
+    vehicle = repository.lock_vehicle(session, vehicle_id)
+    existing = session.get(VehicleEstimate, trip_id)
+    if existing is not None:
+        session.delete(existing)
+        session.flush()
+    if vehicle is not None:
+        _refresh(session, vehicle)
+
+
 def _own(raw: float, used: float) -> float:
     return float(raw) if np.isfinite(raw) else float(used)
 
