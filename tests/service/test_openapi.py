@@ -202,6 +202,38 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
     call("GET", "/v1/anomalies/987654321")
     call("GET", "/v1/anomalies/abc")
 
+    # a device's trips: listed (200, with a next link), 401, 422; deleted (204), 401, 404, 422
+    call("GET", "/v1/trips?limit=1", headers=phone.headers)
+    assert [link["rel"] for link in answers[-1].json()["links"]] == ["self", "next"]
+    call("GET", "/v1/trips")
+    call("GET", "/v1/trips?limit=0", headers=phone.headers)
+    call("DELETE", f"/v1/trips/{parked_id}", headers=other.headers)
+    call("DELETE", f"/v1/trips/{parked_id}")
+    call("DELETE", "/v1/trips/" + "x" * 65, headers=phone.headers)
+    call("DELETE", f"/v1/trips/{parked_id}", headers=phone.headers)
+    assert answers[-1].status_code == 204, answers[-1].text
+
+    # a device's token: rotated (200), revoked (204), and with no valid token 401
+    leaving = Phone(client, "openapi leaving")
+    call("POST", "/v1/devices/me/token", headers=leaving.headers)
+    rotated = {"Authorization": f"Bearer {answers[-1].json()['token']}"}
+    call("POST", "/v1/devices/me/token", headers=leaving.headers)
+    call("DELETE", "/v1/devices/me", headers=rotated)
+    call("DELETE", "/v1/devices/me", headers=rotated)
+
+    # rate limits: the registration and the upload beyond them (429 with Retry-After)
+    path = tmp_path_factory.mktemp("openapi-limited") / "limited.sqlite3"
+    limited = Settings(database_url=f"sqlite:///{path}", registration_rate_limit="1/hour",
+                       upload_rate_limit="1/hour")
+    with TestClient(create_app(limited)) as lc:
+        eager = Phone(lc, "openapi eager")
+        call("POST", "/v1/devices", c=lc, json={"label": "one too many"})
+        upload = {**eager.headers, "Content-Type": "application/json"}
+        assert call("POST", "/v1/trips", c=lc, content=parked_body,
+                    headers=upload).status_code == 202
+        call("POST", "/v1/trips", c=lc, content=done_body, headers=upload)
+        assert [r.status_code for r in answers[-3:]] == [429, 202, 429]
+
     # the middleware in front of every route: an unknown Host (400), a body over the limit (413)
     path = tmp_path_factory.mktemp("openapi-guarded") / "guarded.sqlite3"
     guarded = Settings(database_url=f"sqlite:///{path}", allowed_hosts=["pavetrace.example"],
