@@ -195,8 +195,11 @@ def serve(*, host: str = "127.0.0.1", port: int = 8000, workers: int = 1) -> Non
         migrate()
     if workers > 1 and not settings.broker_url:
         log.warning("several API processes without a broker: each runs its own embedded worker")
+    # proxy_headers off: uvicorn would take the client address from X-Forwarded-For of any
+    # request from 127.0.0.1; the service reads that header only as PAVETRACE_TRUSTED_PROXY_HOPS
+    # says (app/core/ratelimit.py)
     uvicorn.run("app.main:create_app", factory=True, host=host, port=port, workers=workers,
-                log_level="info")
+                log_level="info", proxy_headers=False)
 
 
 def run_worker(*, concurrency: int = 1, loglevel: str = "info") -> None:
