@@ -281,7 +281,10 @@ def drop_postgres(name: str) -> None:
 
 
 def run_backend(kind: str, args, template: str, tmp: Path, logs: Path) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    # no rate limits: one client registers dozens of devices and uploads hundreds of trips
+    # a minute from each, which is the load measured here
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PAVETRACE_REGISTRATION_RATE_LIMIT": "",
+           "PAVETRACE_UPLOAD_RATE_LIMIT": ""}
     if kind == "sqlite":
         url = f"sqlite:///{tmp / 'bench.sqlite3'}"
         env.update(PAVETRACE_DATABASE_URL=url)
