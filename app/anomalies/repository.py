@@ -11,15 +11,17 @@ from sqlalchemy.orm import Session
 
 from app.anomalies.models import Anomaly, Detection
 
-#: SQLite's R*Tree (made by the migration, kept by triggers) holds each position as 32-bit
+#: SQLite's R*Tree (made by the migrations, kept by triggers) holds each position as 32-bit
 #: integers of 1e-7 degree (``rtree_i32``): exact at about 1 cm, so it can answer a box on its
-#: own, counts included, without touching the table.
+#: own, counts included, without touching the table; its third dimension (0004) is the
+#: anomaly's distinct devices (min = max), so that it answers the published ones on its own.
 RTREE_SCALE = 10_000_000
 anomalies_rtree = Table(
     "anomalies_rtree", MetaData(),
     Column("id", Integer, primary_key=True),
     Column("min_lon", Integer), Column("max_lon", Integer),
     Column("min_lat", Integer), Column("max_lat", Integer),
+    Column("min_devices", Integer), Column("max_devices", Integer),
 )
 #: The PostGIS point generated from lon/lat (made by the migration, GiST-indexed).
 anomalies_geom = literal_column("anomalies.geom", type_=Geometry("POINT", srid=4326))
@@ -66,8 +68,16 @@ def bbox_select(
     return stmt
 
 
-def _unfiltered(filters: dict) -> bool:
-    return all(v is None for v in filters.values())
+def _rtree_alone(dialect: str, filters: dict) -> bool:
+    """Whether SQLite's R*Tree answers on its own: no filter but the devices floor."""
+    return dialect == "sqlite" and all(v is None for k, v in filters.items()
+                                       if k != "min_devices")
+
+
+def _rtree_select(bbox: BBox, columns, min_devices: int | None = None) -> Select:
+    r = anomalies_rtree
+    stmt = select(*columns).select_from(r).where(*_in_rtree(bbox))
+    return stmt if min_devices is None else stmt.where(r.c.max_devices >= min_devices)
 
 
 def page_select(dialect: str, bbox: BBox, *, limit: int = 100, offset: int = 0,
@@ -76,20 +86,22 @@ def page_select(dialect: str, bbox: BBox, *, limit: int = 100, offset: int = 0,
 
     PostgreSQL orders on ``id + 0`` so that the planner takes the matches from the GiST
     index and sorts them (a few ms for a city's 10^4) rather than walking the primary key
-    and testing every row; SQLite, without filters, pages the R*Tree's ids alone and reads
-    only the page's rows."""
-    if dialect == "sqlite" and _unfiltered(filters):
+    and testing every row; SQLite, without filters but the devices floor, pages the R*Tree's
+    ids alone and reads only the page's rows."""
+    if _rtree_alone(dialect, filters):
         r = anomalies_rtree
-        ids = select(r.c.id).where(*_in_rtree(bbox)).order_by(r.c.id).limit(limit).offset(offset)
+        ids = (_rtree_select(bbox, [r.c.id], filters.get("min_devices")).order_by(r.c.id)
+               .limit(limit).offset(offset))
         return select(Anomaly).where(Anomaly.id.in_(ids)).order_by(Anomaly.id)
     stmt = bbox_select(dialect, bbox, **filters)
     return stmt.order_by(Anomaly.id + 0).limit(limit).offset(offset)
 
 
 def count_select(dialect: str, bbox: BBox, **filters) -> Select:
-    """How many anomalies the box holds (from the R*Tree alone on SQLite without filters)."""
-    if dialect == "sqlite" and _unfiltered(filters):
-        return select(func.count()).select_from(anomalies_rtree).where(*_in_rtree(bbox))
+    """How many anomalies the box holds (from the R*Tree alone on SQLite without filters but
+    the devices floor)."""
+    if _rtree_alone(dialect, filters):
+        return _rtree_select(bbox, [func.count()], filters.get("min_devices"))
     stmt = bbox_select(dialect, bbox, **filters)
     return select(func.count()).select_from(stmt.with_only_columns(Anomaly.id).subquery())
 

@@ -231,3 +231,81 @@ def test_the_builders_road_is_inside_the_box():
     lat, lon = north(1000)
     assert ROAD_BOX[0] < lon < ROAD_BOX[2]
     assert ROAD_BOX[1] < lat < ROAD_BOX[3]
+
+
+# -- SQLite's R*Tree answers the published ones alone ----------------------------------------
+
+def test_sqlite_counts_and_pages_the_published_from_the_rtree_alone(sqlite_url):
+    from sqlalchemy import text
+
+    from app.anomalies import repository
+    from app.core.db import make_engine
+
+    engine = make_engine(sqlite_url)
+    with engine.connect() as conn:
+        for stmt in (repository.page_select("sqlite", ROAD_BOX, min_devices=2),
+                     repository.count_select("sqlite", ROAD_BOX, min_devices=2)):
+            compiled = stmt.compile(dialect=engine.dialect,
+                                    compile_kwargs={"literal_binds": True})
+            plan = "\n".join(str(r[-1]) for r in conn.execute(
+                text(f"EXPLAIN QUERY PLAN {compiled}")))
+            assert "SCAN anomalies_rtree VIRTUAL TABLE INDEX" in plan, plan
+            assert "SCAN anomalies\n" not in plan + "\n", plan  # never the table itself
+    engine.dispose()
+    count = str(repository.count_select("sqlite", ROAD_BOX, min_devices=2))
+    assert "FROM anomalies_rtree" in count
+    assert "anomalies." not in count  # the count never reads the table's rows
+
+
+def test_sqlite_rtree_keeps_the_devices_through_the_migration(tmp_path):
+    from alembic import command
+    from sqlalchemy import create_engine, text
+    from sqlalchemy.orm import Session
+
+    from app.core.runtime import alembic_config
+
+    url = f"sqlite:///{tmp_path / 'rtree.sqlite3'}"
+    config = alembic_config(url)
+    command.upgrade(config, "0003")
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        for i, devices in enumerate((1, 2, 3), start=1):
+            conn.execute(text(
+                "INSERT INTO anomalies (id, type, lat, lon, accuracy_m, detection_accuracy_m, "
+                "height_m, length_m, confidence, observations, devices, first_seen, last_seen, "
+                "updated_at) VALUES (:id, 'pothole', :lat, :lon, 3, 3, -0.04, 0.8, 0.9, :d, :d, "
+                "'2026-01-01', '2026-01-01', '2026-01-01')"),
+                {"id": i, "lat": ORIGIN[0] + i * 1e-4, "lon": ORIGIN[1], "d": devices})
+    engine.dispose()
+
+    def published() -> list[int]:
+        """The published ids, then the second page of one; and a second device seen by the
+        first anomaly puts it in the R*Tree's answer at once (rolled back)."""
+        engine = create_engine(url)
+        with Session(engine) as s:
+            def ids(limit: int = 10, offset: int = 0) -> list[int]:
+                rows, matched = query_anomalies(session=s, bbox=ROAD_BOX, type_=None,
+                                                min_observations=None, min_devices=2,
+                                                limit=limit, offset=offset)
+                assert matched == 2 + (s.get(Anomaly, 1).devices >= 2)
+                return [a.id for a in rows]
+
+            found = ids() + ids(limit=1, offset=1)
+            s.get(Anomaly, 1).devices = 2
+            s.flush()
+            assert ids() == [1, 2, 3]
+            s.rollback()
+        engine.dispose()
+        return found
+
+    command.upgrade(config, "head")
+    assert published() == [2, 3, 3]
+    command.downgrade(config, "0003")
+    engine = create_engine(url)
+    with engine.connect() as conn:
+        cols = [r[1] for r in conn.execute(text("PRAGMA table_info(anomalies_rtree)"))]
+        assert conn.execute(text("SELECT count(*) FROM anomalies_rtree")).scalar() == 3
+    engine.dispose()
+    assert cols == ["id", "min_lon", "max_lon", "min_lat", "max_lat"]
+    command.upgrade(config, "head")
+    assert published() == [2, 3, 3]
