@@ -1,6 +1,11 @@
 """The JSON shape of an engine result's parts, shared by the HTTP API (``GET /v1/trips/{id}``)
 and the command line (``--geojson``, RFC 7946). No NaN ever reaches the JSON: a value that
-was not measured is ``null``."""
+was not measured is ``null``.
+
+These are one recording's own detections, shown to whoever holds the recording (the
+``pavetrace process`` command) or the trip (its device), never the merged public map: that
+is ``GET /v1/anomalies`` (app/anomalies), which publishes an anomaly only once
+PAVETRACE_PUBLISH_MIN_DEVICES devices saw it."""
 
 from __future__ import annotations
 
