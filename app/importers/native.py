@@ -16,15 +16,26 @@ one-sigma accuracy of its speed (m/s) and bearing (degrees) may be left out or h
 nulls. The gyroscope may be left out; when given it is the rotation rate
 in rad/s about the phone's x, y and z axes (right-handed, the axes of the
 acceleration), at its own times on the accelerometer's clock and at any rate.
+
+:func:`read_json` is the one parser of this format, for the web service and the
+command line alike. The accelerometer's and the gyroscope's arrays are most of a
+trip (a 3-hour trip at 100 Hz holds 4.3 million numbers in 45 MB), so a body is
+parsed by orjson and each of those arrays becomes a numpy array at once, its list of
+Python floats freed before the next is converted; the rest of the body (the vehicle,
+the GPS fixes) is validated by the pydantic models below. Any body that is not plainly
+valid that way is validated by :class:`NativeTrip` as a whole, which gives the same
+trip or the same error, at the memory and time cost of lists of Python floats.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+import orjson
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from app.engine.recording import Recording, VehicleHints, make_recording
 
@@ -159,13 +170,135 @@ class NativeTrip(BaseModel):
     location: NativeLocation
 
 
+class _NativeRest(BaseModel):
+    """A :class:`NativeTrip` but for its accelerometer and gyroscope (the same fields)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    client_trip_id: str = Field(min_length=1, max_length=200)
+    vehicle: NativeVehicle | None = None
+    location: NativeLocation
+
+
+@dataclass(frozen=True, eq=False)
+class NativeJson:
+    """A body of the project's JSON, read: what it says of itself, and its recording."""
+
+    client_trip_id: str
+    vehicle: NativeVehicle | None
+    recording: Recording
+
+
+def read_json(data: bytes) -> NativeJson:
+    """Parse and check a body of the project's JSON.
+
+    Raises pydantic's ``ValidationError`` exactly as ``NativeTrip.model_validate_json``
+    does (invalid JSON included), and :class:`~app.engine.recording.RecordingError` for
+    what the engine refuses.
+    """
+    try:
+        obj = orjson.loads(data)
+    except orjson.JSONDecodeError:
+        obj = None  # pydantic's parser says what is wrong, in its words
+    plain = read_plain(obj) if isinstance(obj, dict) else None
+    del obj
+    if plain is not None:
+        return plain
+    return from_model(NativeTrip.model_validate_json(data))
+
+
+def from_model(trip: NativeTrip) -> NativeJson:
+    """The :class:`NativeJson` of a trip validated by :class:`NativeTrip` (RecordingError)."""
+    return NativeJson(trip.client_trip_id, trip.vehicle, to_recording(trip))
+
+
+#: The keys of a body and of a sensor's object.
+_BODY_KEYS = frozenset(NativeTrip.model_fields)
+_AXES = ("t", "x", "y", "z")
+
+
+def _numbers(values) -> np.ndarray | None:
+    """A JSON array of numbers as float64 (None for anything else: nulls, strings, nesting).
+
+    numpy reads a list of Python ints and floats to the nearest float64 of each, as
+    pydantic's ``float`` does (a ``true`` among numbers is 1.0 for both).
+    """
+    if type(values) is not list:
+        return None
+    try:
+        a = np.array(values)
+    except (ValueError, TypeError, OverflowError):
+        return None
+    if a.ndim != 1 or a.dtype.kind not in "fiu":
+        return None
+    return a.astype(float, copy=False)
+
+
+def _sensor(obj: dict, model: type[_ThreeAxes]) -> tuple[np.ndarray, np.ndarray] | None:
+    """A sensor's times and (n, 3) axes from its object, each list freed once read; None
+    unless :class:`_ThreeAxes` would accept it as it is."""
+    if type(obj) is not dict or len(obj) != len(_AXES) or not all(k in obj for k in _AXES):
+        return None
+    t = _numbers(obj["t"])
+    obj["t"] = None
+    if t is None or t.size < 2 or not np.all(np.isfinite(t)):
+        return None
+    if model.increasing and np.any(np.diff(t) <= 0):
+        return None
+    xyz = np.empty((t.size, 3))
+    for j, axis in enumerate(_AXES[1:]):
+        a = _numbers(obj[axis])
+        obj[axis] = None
+        if a is None or a.size != t.size or not np.all(np.isfinite(a)):
+            return None
+        xyz[:, j] = a
+        del a
+    return t, xyz
+
+
+def read_plain(obj: dict) -> NativeJson | None:
+    """The trip in a parsed body that is plainly valid, None otherwise (then validate
+    the body with :class:`NativeTrip`, whose answer may be the same trip or an error).
+
+    Its sensors' lists are replaced by None as they are read, to free their floats: the
+    caller parses the body again when the answer is None. Raises RecordingError for
+    what the engine refuses.
+    """
+    if not _BODY_KEYS.issuperset(obj):
+        return None
+    acc = _sensor(obj.get("accelerometer"), NativeAccelerometer)
+    if acc is None:
+        return None
+    gyro = None
+    if obj.get("gyroscope") is not None:
+        gyro = _sensor(obj["gyroscope"], NativeGyroscope)
+        if gyro is None:
+            return None
+    try:
+        rest = _NativeRest.model_validate(
+            {k: v for k, v in obj.items() if k not in ("accelerometer", "gyroscope")})
+    except ValidationError:
+        return None
+    return NativeJson(rest.client_trip_id, rest.vehicle,
+                      _recording(acc, rest.location, gyro, rest.vehicle))
+
+
 def to_recording(trip: NativeTrip) -> Recording:
     """Turn a validated upload into the engine's :class:`Recording` (raises RecordingError)."""
-    acc, loc, gyro = trip.accelerometer, trip.location, trip.gyroscope
-    v = trip.vehicle or NativeVehicle()
+    acc, gyro = trip.accelerometer, trip.gyroscope
+    return _recording(
+        (acc.t, np.column_stack((acc.x, acc.y, acc.z))),
+        trip.location,
+        None if gyro is None else (gyro.t, np.column_stack((gyro.x, gyro.y, gyro.z))),
+        trip.vehicle,
+    )
+
+
+def _recording(acc, loc: NativeLocation, gyro, vehicle: NativeVehicle | None) -> Recording:
+    v = vehicle or NativeVehicle()
     return make_recording(
-        t=acc.t,
-        xyz=np.column_stack((acc.x, acc.y, acc.z)),
+        t=acc[0],
+        xyz=acc[1],
         gps_t=loc.t,
         lat=loc.lat,
         lon=loc.lon,
@@ -174,8 +307,8 @@ def to_recording(trip: NativeTrip) -> Recording:
         bearing=loc.bearing,
         speed_accuracy=loc.speed_accuracy,
         bearing_accuracy=loc.bearing_accuracy,
-        gyroscope_t=None if gyro is None else gyro.t,
-        gyroscope_xyz=None if gyro is None else np.column_stack((gyro.x, gyro.y, gyro.z)),
+        gyroscope_t=None if gyro is None else gyro[0],
+        gyroscope_xyz=None if gyro is None else gyro[1],
         vehicle=VehicleHints(
             wheelbase_m=v.wheelbase_m,
             natural_frequency_hz=v.natural_frequency_hz,

@@ -17,13 +17,14 @@ import re
 import time
 from pathlib import Path
 
+import orjson
 from pydantic import ValidationError
 
 from app.engine.recording import RecordingError, VehicleHints
 from app.importers import phyphox, sensorlogger
 from app.importers.archive import MAX_UPLOAD_BYTES, Members, open_folder, open_zip
 from app.importers.base import ImportedTrip, UploadError
-from app.importers.native import NativeTrip, to_recording
+from app.importers.native import NativeJson, NativeTrip, from_model, read_plain
 
 _JSON_TYPES = {"application/json", "text/json", "application/x-json"}
 _ZIP_TYPES = {
@@ -78,15 +79,22 @@ def _pydantic_error(exc: ValidationError) -> UploadError:
     return UploadError(f"The trip is not valid: {sentence}", status_code=422, field=field)
 
 
-def _native(obj: dict, vehicle: VehicleHints | None) -> ImportedTrip:
+def _native(obj: dict, data: bytes, vehicle: VehicleHints | None) -> ImportedTrip:
+    """The project's own JSON, ``obj`` parsed from ``data``."""
     try:
-        trip = NativeTrip.model_validate(obj)
+        native = read_plain(obj)
+        if native is None:
+            # validated whole by the model (read_plain has emptied obj's sensors)
+            native = from_model(NativeTrip.model_validate(_loads(data)))
     except ValidationError as exc:
         raise _pydantic_error(exc) from None
-    try:
-        rec = to_recording(trip)
     except RecordingError as exc:
         raise UploadError(str(exc), status_code=422, field=exc.field) from None
+    return _imported(native, vehicle)
+
+
+def _imported(native: NativeJson, vehicle: VehicleHints | None) -> ImportedTrip:
+    rec = native.recording
     merged = _vehicle_merge(rec.vehicle, vehicle)
     if merged != rec.vehicle:
         rec = dataclasses.replace(rec, vehicle=merged)
@@ -99,21 +107,32 @@ def _native(obj: dict, vehicle: VehicleHints | None) -> ImportedTrip:
         notes.append(
             f"The times start at {t0:.1f} s, so they look relative to the start, not Unix times."
         )
-    v = trip.vehicle
+    v = native.vehicle
     return ImportedTrip(
         recording=rec,
         source="pavetrace-json",
         notes=tuple(notes),
         start_time_known=known,
-        client_trip_id=trip.client_trip_id,
+        client_trip_id=native.client_trip_id,
         vehicle_id=v.id if v is not None else None,
         wheelbase_m=v.wheelbase_m if v is not None else None,
     )
 
 
+def _loads(data: bytes):
+    """JSON parsed by orjson (several times faster than the standard library, with its
+    floats made in Rust); what orjson refuses goes to the standard library, which
+    accepts NaN and Infinity (refused later, by name and index) and whose exceptions
+    give the sentence of :func:`_json`."""
+    try:
+        return orjson.loads(data)
+    except orjson.JSONDecodeError:
+        return json.loads(data)
+
+
 def _json(data: bytes, vehicle: VehicleHints | None) -> ImportedTrip:
     try:
-        obj = json.loads(data)
+        obj = _loads(data)
     except UnicodeDecodeError:
         raise UploadError(
             "The upload is not UTF-8 text, so it is not JSON; expected a JSON object "
@@ -124,7 +143,7 @@ def _json(data: bytes, vehicle: VehicleHints | None) -> ImportedTrip:
             f"The upload is not valid JSON ({exc.msg} at line {exc.lineno}, column {exc.colno}).",
         ) from None
     if isinstance(obj, dict):
-        return _native(obj, vehicle)
+        return _native(obj, data, vehicle)
     if isinstance(obj, list):
         if not obj:
             raise UploadError(
