@@ -35,7 +35,7 @@ from app.engine.results import TripResult
 from app.geojson import anomaly_dict, diagnostics_dict, roughness_dict
 from app.geojson import number as _num
 from app.importers import UploadError, default_client_trip_id, load_upload
-from app.importers.native import NativeTrip, to_recording
+from app.importers.native import read_json
 from app.trips import repository
 from app.trips.jobs import hold_for_result
 from app.trips.models import Trip, TripProfile, TripStatus, TripUpload
@@ -123,18 +123,18 @@ def decode_upload(
     data: bytes, *, content_type: str, filename: str | None = None,
     received_at: float | None = None,
 ) -> Decoded:
-    """The Recording in an upload: the project's JSON (parsed here, fast), or a phone app's
-    export (by ``app.importers.load_upload``). Raises ServiceError (413, 415 or 422)."""
+    """The Recording in an upload: the project's JSON (by ``app.importers.native.read_json``,
+    its own sentences for what is wrong), or a phone app's export (by
+    ``app.importers.load_upload``). Raises ServiceError (413, 415 or 422)."""
     kind = media_type(content_type)
     if kind in JSON_TYPES and _first_byte(data) == b"{":
         try:
-            native = NativeTrip.model_validate_json(data)
+            native = read_json(data)
         except ValidationError as exc:
             raise _validation_error(exc) from None
-        try:
-            rec = to_recording(native)
         except RecordingError as exc:
             raise InvalidInput(str(exc), field=exc.field) from None
+        rec = native.recording
         v = native.vehicle
         return Decoded(recording=rec, source="pavetrace-json", notes=(),
                        start_time_known=float(rec.accelerometer.t[0]) > _UNIX_EPOCH_FLOOR,
