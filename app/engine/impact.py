@@ -428,6 +428,8 @@ def find_impacts(
             paired = False  # a weak run just ahead of a strong hit is no front hit
         if d[pk] < s.threshold and not paired:
             continue
+        if not paired:  # a partner too weak to pair with is no front hit either
+            front, rear = pk, None
         used[k] = True
         j1 = i1
         t_rear = float("nan")

@@ -152,3 +152,26 @@ def test_the_half_cars_wheel_hop_over_a_short_feature_and_its_first_swing(kind, 
     np.testing.assert_allclose(found[0].t, t_front, atol=0.05)
     np.testing.assert_allclose(found[0].t_rear - found[0].t, car.wheelbase_m / speed, atol=0.06)
     assert found[0].first_sign == sign
+
+
+def test_a_weak_run_one_delay_ahead_of_a_lone_strong_hit_is_not_its_front_hit():
+    """A pothole whose rear hit the phone hardly feels (a phone near the front axle), with
+    a ripple of the road one wheelbase ahead of it, in the same run: the impact is the
+    pothole's own hit, at its time, not the ripple's (the ripple is too weak to pair)."""
+    rng = np.random.default_rng(4)
+    fs, delay = 100.0, 0.22
+    t = np.arange(0.0, 60.0, 1 / fs)
+    noise = _road_noise(rng, t.size, fs, rms=0.5)
+    s = ImpactSettings()
+    unit = _jolt(t, 30.0, 1.0)
+    amps = np.linspace(0.2, 3.0, 57)
+    level = [strength(noise + a * unit, fs, s)[2990:3030].max() for a in amps]
+    ripple = amps[np.argmin(np.abs(np.array(level) - 0.5 * (s.edge + s.pair_threshold)))]
+    hit = 30.0 + delay
+    acc = noise + ripple * unit - 8.0 * _jolt(t, hit, 1.0, decay=60.0)
+    found = find_impacts(VerticalSignal(0.0, fs, acc, np.zeros(t.size, bool), 0.0),
+                         rear_delay_s=delay)
+    near = [i for i in found if abs(i.t - 30.1) < 0.5]
+    assert len(near) == 1
+    assert abs(near[0].t - hit) < 0.1  # the ripple is 0.22 s earlier
+    assert np.isnan(near[0].t_rear)
