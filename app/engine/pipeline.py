@@ -311,6 +311,16 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
     fs = parts.fs
     travelled = _trusted_distance(odo, parts)
     if travelled < cfg.min_distance_m:
+        moved = float(odo.distance_m[-1] - odo.distance_m[0])
+        why = [w for w in odo.warnings if "could not be trusted" in w]
+        if moved >= cfg.min_distance_m and why:
+            # it moved far enough, but the GPS could not place it (a recording that
+            # ends before the receiver has settled after its first fix): say so
+            raise RecordingError(
+                f"The car moved {moved:.0f} m, but only {travelled:.0f} m of it can be trusted "
+                f"and at least {cfg.min_distance_m:.0f} m are needed: {why[0]}",
+                "location",
+            )
         raise RecordingError(
             f"The car moved only {travelled:.0f} m of trusted distance during the recording; "
             f"at least {cfg.min_distance_m:.0f} m are needed.",

@@ -125,3 +125,12 @@ def test_the_engine_imports_no_web_or_database_code():
             "print(bad); sys.exit(1 if bad else 0)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_a_pass_that_ends_before_the_gps_settles_is_refused_with_the_reason():
+    """A 5.7 s pass whose GPS gives three first fixes hundreds of metres off and then two
+    settling ones (48 and 43 m): it moved 72 m, none of which can be placed on the map."""
+    rec = scenario.realistic_trip(148).recording
+    with pytest.raises(RecordingError, match=r"moved 7\d m, but only 0 m of it can be trusted"
+                                             r".*position uncertain by up to 4\d m"):
+        process_recording(rec)
