@@ -11,8 +11,9 @@ from fastapi import Depends, Request
 from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
 
 from app.agencies.service import key_for
-from app.core.deps import SessionDep, current_device
+from app.core.deps import SessionDep
 from app.core.errors import ServiceError, error_response
+from app.devices.deps import current_device
 from app.devices.models import Device
 
 #: The header an agency's key goes in. Never in the query string: URLs end up in access
@@ -75,7 +76,7 @@ def optional_device(
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> Device | None:
     """The device whose token is in ``Authorization: Bearer ...``; None without one (401 for
-    a token that is no device's, as :func:`app.core.deps.current_device`)."""
+    a token that is no device's, as :func:`app.devices.deps.current_device`)."""
     if credentials is None:
         return None
     return current_device(session, credentials)

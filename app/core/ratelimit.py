@@ -32,9 +32,8 @@ from limits import RateLimitItem, parse
 from slowapi import Limiter
 
 from app.core.config import Settings
-from app.core.deps import CurrentDevice, RuntimeDep
+from app.core.deps import RuntimeDep
 from app.core.errors import RETRY_AFTER, ServiceError, error_response
-from app.devices.models import Device
 
 log = logging.getLogger(__name__)
 
@@ -168,16 +167,11 @@ def limit_registrations(request: Request, runtime: RuntimeDep, limits: RateLimit
             f"again in {wait} s.", retry_after_s=wait)
 
 
-def limit_uploads(device: CurrentDevice, limits: RateLimitsDep) -> Device:
-    """429 when this device sent as many uploads as its limit allows (after its token was
-    checked: the count is the device's, whatever token it holds)."""
-    wait = limits.hit(limits.uploads, "uploads", device.id)
+def refuse_uploads_over_limit(limits: RateLimits, device_id: str) -> None:
+    """429 when the device ``device_id`` sent as many uploads as its limit allows (the
+    dependency of the upload route is ``app.devices.deps.limit_uploads``)."""
+    wait = limits.hit(limits.uploads, "uploads", device_id)
     if wait is not None:
         raise TooManyRequests(
             f"This device sent more uploads than it may (at most {_period(limits.uploads)}); "
             f"send this one again in {wait} s.", retry_after_s=wait)
-    return device
-
-
-#: A route parameter: the device, once its upload was counted within its limit.
-RateLimitedDevice = Annotated[Device, Depends(limit_uploads)]

@@ -6,10 +6,11 @@ from typing import Annotated
 
 from fastapi import APIRouter, Body, Depends, Response
 
-from app.core.deps import CurrentDevice, SessionDep
+from app.core.deps import SessionDep
 from app.core.errors import UNAUTHORIZED, error_response
 from app.core.ratelimit import REGISTRATIONS_LIMITED, limit_registrations
 from app.devices import service
+from app.devices.deps import CurrentDevice
 from app.devices.schemas import DeviceCreate, DeviceCreated, DeviceToken
 
 router = APIRouter(prefix="/v1/devices", tags=["devices"])

@@ -8,9 +8,10 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
 from app.anomalies.endpoints import own_url
-from app.core.deps import CurrentDevice, RuntimeDep, SessionDep, SettingsDep
+from app.core.deps import RuntimeDep, SessionDep, SettingsDep
 from app.core.errors import RETRY_AFTER, UNAUTHORIZED, error_response
-from app.core.ratelimit import UPLOADS_LIMITED, RateLimitedDevice
+from app.core.ratelimit import UPLOADS_LIMITED
+from app.devices.deps import CurrentDevice, RateLimitedDevice
 from app.trips import service
 from app.trips.schemas import ProfileOut, TripAccepted, TripOut, TripPage
 

@@ -5,8 +5,9 @@ from typing import Annotated
 from fastapi import APIRouter, Path
 
 from app.core.db import as_utc
-from app.core.deps import CurrentDevice, SessionDep
+from app.core.deps import SessionDep
 from app.core.errors import UNAUTHORIZED, error_response
+from app.devices.deps import CurrentDevice
 from app.vehicles import service
 from app.vehicles.schemas import VehicleOut
 
