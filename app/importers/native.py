@@ -30,6 +30,7 @@ trip or the same error, at the memory and time cost of lists of Python floats.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -196,12 +197,7 @@ def read_json(data: bytes) -> NativeJson:
     does (invalid JSON included), and :class:`~app.engine.recording.RecordingError` for
     what the engine refuses.
     """
-    try:
-        obj = orjson.loads(data)
-    except orjson.JSONDecodeError:
-        obj = None  # pydantic's parser says what is wrong, in its words
-    plain = read_plain(obj) if isinstance(obj, dict) else None
-    del obj
+    plain = read_plain(data)
     if plain is not None:
         return plain
     return from_model(NativeTrip.model_validate_json(data))
@@ -214,7 +210,76 @@ def from_model(trip: NativeTrip) -> NativeJson:
 
 #: The keys of a body and of a sensor's object.
 _BODY_KEYS = frozenset(NativeTrip.model_fields)
+_SENSORS = {"accelerometer": NativeAccelerometer, "gyroscope": NativeGyroscope}
 _AXES = ("t", "x", "y", "z")
+_WS = re.compile(rb"[ \t\n\r]*")
+#: A key as the format's keys are spelled (anything else is left to the model).
+_KEY = re.compile(rb'"([a-z_]{1,40})"[ \t\n\r]*:[ \t\n\r]*')
+_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_SCALAR = re.compile(rb"-?[0-9][0-9eE.+-]*|true|false|null")
+_NESTING = re.compile(rb'["{}\[\]]')
+
+
+def _value_end(data: bytes, i: int) -> int:
+    """Where the JSON value at ``i`` ends, for a value that orjson then parses alone (-1:
+    not found). A wrong end cannot pass: the pieces must parse and join as JSON does."""
+    c = data[i:i + 1]
+    if c == b'"':
+        m = _STRING.match(data, i)
+        return m.end() if m else -1
+    if c in (b"{", b"["):
+        depth, k = 0, i
+        while True:
+            m = _NESTING.search(data, k)
+            if m is None:
+                return -1
+            token = m.group()
+            if token == b'"':
+                s = _STRING.match(data, m.start())
+                if s is None:
+                    return -1
+                k = s.end()
+                continue
+            depth += 1 if token in (b"{", b"[") else -1
+            k = m.end()
+            if depth == 0:
+                return k
+    m = _SCALAR.match(data, i)
+    return m.end() if m else -1
+
+
+def _members(data: bytes, i: int):
+    """The members of the object at ``i``: yields (key, start of its value); a member's
+    value must be consumed by the caller, which sends where it ends. Raises ValueError
+    when the text is not an object of plain keys."""
+    if data[i:i + 1] != b"{":
+        raise ValueError
+    i = _WS.match(data, i + 1).end()
+    if data[i:i + 1] == b"}":
+        return i + 1
+    while True:
+        m = _KEY.match(data, i)
+        if m is None:
+            raise ValueError
+        end = yield m.group(1).decode(), m.end()
+        i = _WS.match(data, end).end()
+        c = data[i:i + 1]
+        if c == b"}":
+            return i + 1
+        if c != b",":
+            raise ValueError
+        i = _WS.match(data, i + 1).end()
+
+
+def _walk(gen):
+    """Drive :func:`_members`: yields (key, start); the caller's answer is the value's end."""
+    try:
+        key, start = next(gen)
+        while True:
+            end = yield key, start
+            key, start = gen.send(end)
+    except StopIteration as stop:
+        return stop.value
 
 
 def _numbers(values) -> np.ndarray | None:
@@ -234,53 +299,85 @@ def _numbers(values) -> np.ndarray | None:
     return a.astype(float, copy=False)
 
 
-def _sensor(obj: dict, model: type[_ThreeAxes]) -> tuple[np.ndarray, np.ndarray] | None:
-    """A sensor's times and (n, 3) axes from its object, each list freed once read; None
-    unless :class:`_ThreeAxes` would accept it as it is."""
-    if type(obj) is not dict or len(obj) != len(_AXES) or not all(k in obj for k in _AXES):
+def _sensor(data: bytes, i: int, model: type[_ThreeAxes]):
+    """A sensor's times and (n, 3) axes from its object at ``i``, each array parsed alone
+    (its Python floats freed before the next); and where the object ends. None unless
+    :class:`_ThreeAxes` would accept it as it is."""
+    arrays: dict[str, np.ndarray] = {}
+    gen = _walk(_members(data, i))
+    try:
+        key, start = next(gen)
+        while True:
+            if key not in _AXES or key in arrays or data[start:start + 1] != b"[":
+                return None
+            stop = data.find(b"]", start) + 1  # an array of numbers holds no other "]"
+            if stop == 0:
+                return None
+            a = _numbers(orjson.loads(memoryview(data)[start:stop]))
+            if a is None or not np.all(np.isfinite(a)):
+                return None
+            arrays[key] = a
+            del a
+            key, start = gen.send(stop)
+    except StopIteration as done:
+        end = done.value
+    if len(arrays) != len(_AXES):
         return None
-    t = _numbers(obj["t"])
-    obj["t"] = None
-    if t is None or t.size < 2 or not np.all(np.isfinite(t)):
+    t = arrays.pop("t")
+    if t.size < 2 or any(a.size != t.size for a in arrays.values()):
         return None
     if model.increasing and np.any(np.diff(t) <= 0):
         return None
     xyz = np.empty((t.size, 3))
     for j, axis in enumerate(_AXES[1:]):
-        a = _numbers(obj[axis])
-        obj[axis] = None
-        if a is None or a.size != t.size or not np.all(np.isfinite(a)):
-            return None
-        xyz[:, j] = a
-        del a
-    return t, xyz
+        xyz[:, j] = arrays.pop(axis)
+    return (t, xyz), end
 
 
-def read_plain(obj: dict) -> NativeJson | None:
-    """The trip in a parsed body that is plainly valid, None otherwise (then validate
-    the body with :class:`NativeTrip`, whose answer may be the same trip or an error).
+def read_plain(data: bytes) -> NativeJson | None:
+    """The trip in a body that is plainly valid, None for any other (then validate it with
+    :class:`NativeTrip`, whose answer may be the same trip or an error).
 
-    Its sensors' lists are replaced by None as they are read, to free their floats: the
-    caller parses the body again when the answer is None. Raises RecordingError for
-    what the engine refuses.
+    The body is read member by member (every piece parsed by orjson): the sensors'
+    arrays one at a time into numpy, the rest into the pydantic models. Raises
+    RecordingError for what the engine refuses.
     """
-    if not _BODY_KEYS.issuperset(obj):
+    if not data.isascii():  # the offsets are those of the bytes (keys are ASCII anyway)
         return None
-    acc = _sensor(obj.get("accelerometer"), NativeAccelerometer)
-    if acc is None:
-        return None
-    gyro = None
-    if obj.get("gyroscope") is not None:
-        gyro = _sensor(obj["gyroscope"], NativeGyroscope)
-        if gyro is None:
-            return None
+    sensors: dict[str, object] = {}
+    rest: dict[str, object] = {}
     try:
-        rest = _NativeRest.model_validate(
-            {k: v for k, v in obj.items() if k not in ("accelerometer", "gyroscope")})
+        gen = _walk(_members(data, _WS.match(data).end()))
+        key, start = next(gen)
+        while True:
+            if key not in _BODY_KEYS or key in sensors or key in rest:
+                return None
+            if key in _SENSORS and data[start:start + 1] == b"{":
+                read = _sensor(data, start, _SENSORS[key])
+                if read is None:
+                    return None
+                sensors[key], end = read
+            else:
+                end = _value_end(data, start)
+                if end < 0:
+                    return None
+                rest[key] = orjson.loads(memoryview(data)[start:end])
+            key, start = gen.send(end)
+    except StopIteration as done:
+        end = done.value
+    except (ValueError, orjson.JSONDecodeError):  # JSONDecodeError is a ValueError
+        return None
+    if end is None or _WS.match(data, end).end() != len(data) or "accelerometer" not in sensors:
+        return None
+    if rest.pop("gyroscope", None) is not None:
+        return None  # a gyroscope neither an object nor null (left out)
+    try:
+        body = _NativeRest.model_validate(rest)
     except ValidationError:
         return None
-    return NativeJson(rest.client_trip_id, rest.vehicle,
-                      _recording(acc, rest.location, gyro, rest.vehicle))
+    return NativeJson(body.client_trip_id, body.vehicle,
+                      _recording(sensors["accelerometer"], body.location,
+                                 sensors.get("gyroscope"), body.vehicle))
 
 
 def to_recording(trip: NativeTrip) -> Recording:

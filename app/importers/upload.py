@@ -79,13 +79,11 @@ def _pydantic_error(exc: ValidationError) -> UploadError:
     return UploadError(f"The trip is not valid: {sentence}", status_code=422, field=field)
 
 
-def _native(obj: dict, data: bytes, vehicle: VehicleHints | None) -> ImportedTrip:
-    """The project's own JSON, ``obj`` parsed from ``data``."""
+def _native(obj: dict, vehicle: VehicleHints | None) -> ImportedTrip:
+    """The project's own JSON that :func:`app.importers.native.read_plain` left to the
+    model, parsed."""
     try:
-        native = read_plain(obj)
-        if native is None:
-            # validated whole by the model (read_plain has emptied obj's sensors)
-            native = from_model(NativeTrip.model_validate(_loads(data)))
+        native = from_model(NativeTrip.model_validate(obj))
     except ValidationError as exc:
         raise _pydantic_error(exc) from None
     except RecordingError as exc:
@@ -131,6 +129,13 @@ def _loads(data: bytes):
 
 
 def _json(data: bytes, vehicle: VehicleHints | None) -> ImportedTrip:
+    if data[:64].lstrip()[:1] == b"{":
+        try:
+            native = read_plain(data)
+        except RecordingError as exc:
+            raise UploadError(str(exc), status_code=422, field=exc.field) from None
+        if native is not None:
+            return _imported(native, vehicle)
     try:
         obj = _loads(data)
     except UnicodeDecodeError:
@@ -143,7 +148,7 @@ def _json(data: bytes, vehicle: VehicleHints | None) -> ImportedTrip:
             f"The upload is not valid JSON ({exc.msg} at line {exc.lineno}, column {exc.colno}).",
         ) from None
     if isinstance(obj, dict):
-        return _native(obj, data, vehicle)
+        return _native(obj, vehicle)
     if isinstance(obj, list):
         if not obj:
             raise UploadError(
