@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 
@@ -341,10 +342,7 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
     )
 
     # 3. the vehicle (a probe pass with the prior car finds the wheelbase when not given)
-    def probe_wheelbase(frequency_hz: float, damping_ratio: float) -> float | None:
-        e = _echo(road_profile(frame, frequency_hz, damping_ratio), cfg, None)
-        return float(e.lag_m) if e.ratio > 0 and np.isfinite(e.lag_m) else None
-
+    probe_wheelbase = partial(_probe_wheelbase, frame)
     car = identify_vehicle(parts.signals, frame.speeds, recording.vehicle, probe_wheelbase,
                            cfg.vehicle, standing_speed_mps=STANDING_SPEED_MPS,
                            identify=cfg.identify)
@@ -352,15 +350,18 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
 
     # 4. the road profile, and 5. deechoing
     road = road_profile(frame, car.smnd_frequency_hz, vehicle.damping_ratio)
+    # the filters' inputs are done with: free them before the detectors' peak of memory
+    del frame, probe_wheelbase
     de = deechoed(road, cfg, recording.vehicle.wheelbase_m)
     echo = de.echo
     if vehicle.wheelbase_m is None and echo.ratio > 0 and echo.lag_from_data:
         vehicle = replace(vehicle, wheelbase_m=float(echo.lag_m), wheelbase_source="recording")
     # positions: the profile is the road under the front wheel, ahead of the phone
     t_road = odo.time_at_distance(grid + de.front_offset_m)
+    lat, lon = np.interp(t_road, odo.t, odo.lat), np.interp(t_road, odo.t, odo.lon)
+    del t_road  # a grid-long array no longer needed
     profile = Profile(
-        distance_m=grid, elevation_m=de.elevation_m,
-        lat=np.interp(t_road, odo.t, odo.lat), lon=np.interp(t_road, odo.t, odo.lon),
+        distance_m=grid, elevation_m=de.elevation_m, lat=lat, lon=lon,
         t=t_grid, speed_mps=np.interp(t_grid, odo.t, odo.speed_mps),
         displacement_m=road.displacement_m, smnd_m=road.smnd_m,
     )
@@ -400,6 +401,12 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
         distance_m=float(grid[-1]),
         duration_s=float(acc.t[-1] - acc.t[0]),
     )
+
+
+def _probe_wheelbase(frame: _Frame, frequency_hz: float, damping_ratio: float) -> float | None:
+    """The echo's lag (m) in the profile of a probe pass with the given car, if found."""
+    e = _echo(road_profile(frame, frequency_hz, damping_ratio), frame.cfg, None)
+    return float(e.lag_m) if e.ratio > 0 and np.isfinite(e.lag_m) else None
 
 
 def _trusted_distance(odo: Odometry, parts: VerticalParts) -> float:
