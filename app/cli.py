@@ -116,21 +116,21 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from app.core.runtime import serve
+    from app.run import serve
 
     serve(host=args.host, port=args.port, workers=args.workers)
     return 0
 
 
 def _worker(args: argparse.Namespace) -> int:
-    from app.core.runtime import run_worker
+    from app.run import run_worker
 
     run_worker(concurrency=args.concurrency, loglevel=args.loglevel)
     return 0
 
 
 def _migrate(args: argparse.Namespace) -> int:
-    from app.core.runtime import migrate
+    from app.run import migrate
 
     migrate()
     return 0
@@ -145,7 +145,7 @@ def _agency_key(args: argparse.Namespace) -> int:
     from app.agencies import service
     from app.core.config import get_settings
     from app.core.db import as_utc, make_engine, make_session_factory
-    from app.core.runtime import migrate
+    from app.run import migrate
 
     settings = get_settings()
     if settings.should_migrate_on_start:

@@ -23,9 +23,10 @@ from app.core.cors import PublicReadCORS
 from app.core.deps import RuntimeDep
 from app.core.errors import EVERY_ROUTE, ErrorOut, error_response, install_error_handlers
 from app.core.middleware import AllowedHosts, BodySizeLimit
-from app.core.runtime import Runtime, migrate
+from app.core.runtime import Runtime
 from app.devices.endpoints import router as devices_router
 from app.importers.native import NativeTrip
+from app.run import job_runners, migrate
 from app.trips.endpoints import router as trips_router
 from app.vehicles.endpoints import router as vehicles_router
 
@@ -77,7 +78,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI):
         if settings.should_migrate_on_start:
             migrate(url=settings.database_url)
-        runtime = Runtime.create(settings)
+        runtime = Runtime.create(settings, job_runners())
         app.state.runtime = runtime
         runtime.start()
         # the modules and objects loaded so far live as long as the process: keep them out of

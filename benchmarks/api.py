@@ -43,8 +43,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.core.runtime import migrate  # noqa: E402
 from app.importers.native import from_recording  # noqa: E402
+from app.run import migrate  # noqa: E402
 
 PG_ADMIN_URL = os.environ.get(
     "PAVETRACE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@localhost:5432/postgres")

@@ -18,8 +18,6 @@ from typing import Protocol
 
 from sqlalchemy.orm import Session
 
-from app.core.config import Settings
-
 log = logging.getLogger(__name__)
 
 PROCESS_TRIP = "pavetrace.process_trip"
@@ -64,13 +62,18 @@ def rollback_and_drop(session: Session) -> None:
     session.rollback()
 
 
+class TaskSender(Protocol):
+    """What sends a task by name: a Celery application (``workers.celery_app.create_celery``)."""
+
+    def send_task(self, name: str, args: list | None = None) -> object: ...
+
+
 class CeleryDispatcher:
-    """Sends jobs to Celery by task name (JSON arguments)."""
+    """Sends jobs to Celery by task name (JSON arguments), with the Celery application the
+    entry points made (``app.run.job_runners``: the core does not import the workers)."""
 
-    def __init__(self, settings: Settings) -> None:
-        from workers.celery_app import create_celery
-
-        self.celery = create_celery(settings)
+    def __init__(self, celery: TaskSender) -> None:
+        self.celery = celery
 
     def dispatch(self, job: Job) -> None:
         self.celery.send_task(job.name, args=list(job.args))

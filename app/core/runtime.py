@@ -1,7 +1,5 @@
-"""How the service runs: the runtime of one process, migrations, the API server, the workers.
-
-The lead's ``pavetrace`` console script calls :func:`serve`, :func:`run_worker`
-and :func:`migrate`.
+"""How one process of the service runs: its runtime (settings, engine, sessions, job
+dispatcher), its decoding slots, and the embedded worker.
 
 Two ways to run, one HTTP contract:
 
@@ -12,7 +10,10 @@ Two ways to run, one HTTP contract:
   ``pavetrace worker`` processes run them; each worker also runs the sweep
   (one of them per interval, elected by a Redis lock).
 
-Both run the same jobs, leases and sweep: ``app/trips/jobs.py``.
+Both run the same jobs, leases and sweep: ``app/trips/jobs.py``. The core imports neither
+the domains nor the workers: what runs the jobs (:class:`JobRunners`) is given to
+:meth:`Runtime.create` by the entry points (``app.run.job_runners``), which also hold
+``pavetrace serve``, ``worker`` and ``migrate`` (``app/run.py``).
 """
 
 from __future__ import annotations
@@ -20,40 +21,44 @@ from __future__ import annotations
 import logging
 import queue
 import threading
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
-from pathlib import Path
+from typing import Protocol
 
 import anyio
 from sqlalchemy import Engine
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.core.config import Settings, get_settings
+from app.core.config import Settings
 from app.core.db import make_engine, make_session_factory, read_only
 from app.core.errors import ServiceUnavailable
-from app.core.jobs import PROCESS_TRIP, CeleryDispatcher, Dispatcher, Job
+from app.core.jobs import PROCESS_TRIP, CeleryDispatcher, Dispatcher, Job, TaskSender
 
 log = logging.getLogger(__name__)
 
-MIGRATIONS = Path(__file__).resolve().parents[2] / "migrations"
+
+class Sweep(Protocol):
+    """A sweep that runs in a thread of its own (``app.trips.jobs.Sweeper``)."""
+
+    def start(self, *, include_fresh_first: bool = False) -> None: ...
+
+    def stop(self, timeout: float | None = None) -> None: ...
 
 
-def alembic_config(url: str):
-    """The Alembic configuration of ``migrations/`` for the database at ``url``."""
-    from alembic.config import Config
+@dataclass(frozen=True)
+class JobRunners:
+    """What runs the jobs the API sends, given to :meth:`Runtime.create` by the entry points
+    (``app.run.job_runners``), so that the core imports neither the domains nor the workers."""
 
-    config = Config(str(MIGRATIONS / "alembic.ini"))
-    config.set_main_option("script_location", str(MIGRATIONS))
-    config.set_main_option("sqlalchemy.url", url.replace("%", "%%"))
-    return config
-
-
-def migrate(*, url: str | None = None) -> None:
-    """Upgrade the configured database (or ``url``) to the newest schema (alembic upgrade head)."""
-    from alembic import command
-
-    command.upgrade(alembic_config(url or get_settings().database_url), "head")
+    #: Runs one ``PROCESS_TRIP`` job in the embedded worker:
+    #: ``run_trip(session_factory=, settings=, trip_id=)``.
+    run_trip: Callable[..., object]
+    #: The embedded worker's sweep, which sends the trips it finds with ``send(trip_id)``:
+    #: ``sweeper(session_factory=, settings=, send=)``.
+    sweeper: Callable[..., Sweep]
+    #: The Celery application jobs are sent with when the settings name a broker.
+    celery: Callable[[Settings], TaskSender]
 
 
 class DecodeSlots:
@@ -104,16 +109,16 @@ class Runtime:
     decode_slots: DecodeSlots | None = field(default=None, repr=False)
 
     @classmethod
-    def create(cls, settings: Settings) -> Runtime:
+    def create(cls, settings: Settings, jobs: JobRunners) -> Runtime:
         engine = make_engine(settings.database_url)
         factory = make_session_factory(engine)
         rt = cls(settings=settings, engine=engine, session_factory=factory,
                  read_session_factory=make_session_factory(read_only(engine)),
                  decode_slots=DecodeSlots(settings))
         if settings.broker_url:
-            rt.dispatcher = CeleryDispatcher(settings)
+            rt.dispatcher = CeleryDispatcher(jobs.celery(settings))
         else:
-            rt.embedded = EmbeddedWorker(settings=settings, session_factory=factory)
+            rt.embedded = EmbeddedWorker(settings=settings, session_factory=factory, jobs=jobs)
             rt.dispatcher = rt.embedded
         return rt
 
@@ -131,20 +136,22 @@ class EmbeddedWorker:
     """Threads in the API process that process queued trips, as a Celery worker would.
 
     It is also a :class:`~app.core.jobs.Dispatcher`: the API hands it the jobs after each
-    commit. Its :class:`~app.trips.jobs.Sweeper` runs on start (every queued trip: the
-    queue in memory was lost with the process) and every ``sweep_interval_s``: it takes
-    back the trips whose lease lapsed (a process killed while it processed them) and
-    queues the jobs that are due (retries after a crash's backoff, lost jobs).
+    commit. Its sweep (``jobs.sweeper``, a :class:`~app.trips.jobs.Sweeper`) runs on start
+    (every queued trip: the queue in memory was lost with the process) and every
+    ``sweep_interval_s``: it takes back the trips whose lease lapsed (a process killed while
+    it processed them) and queues the jobs that are due (retries after a crash's backoff,
+    lost jobs). Each trip is processed by ``jobs.run_trip``
+    (:func:`~app.trips.jobs.run_trip_job`).
     """
 
-    def __init__(self, *, settings: Settings, session_factory: sessionmaker[Session]) -> None:
-        from app.trips.jobs import Sweeper
-
+    def __init__(self, *, settings: Settings, session_factory: sessionmaker[Session],
+                 jobs: JobRunners) -> None:
         self.settings = settings
         self.session_factory = session_factory
+        self.run_trip = jobs.run_trip
         self.queue: queue.Queue[str | None] = queue.Queue()
-        self.sweeper = Sweeper(session_factory=session_factory, settings=settings,
-                               send=self.queue.put)
+        self.sweeper = jobs.sweeper(session_factory=session_factory, settings=settings,
+                                    send=self.queue.put)
         self._threads: list[threading.Thread] = []
         self._stop = threading.Event()
 
@@ -173,47 +180,12 @@ class EmbeddedWorker:
         self._threads.clear()
 
     def _work(self) -> None:
-        from app.trips.jobs import run_trip_job
-
         while not self._stop.is_set():
             trip_id = self.queue.get()
             if trip_id is None:
                 return
             try:
-                run_trip_job(session_factory=self.session_factory, settings=self.settings,
-                             trip_id=trip_id)
+                self.run_trip(session_factory=self.session_factory, settings=self.settings,
+                              trip_id=trip_id)
             except Exception:  # the database is away: the lease lapses, the sweep retries
                 log.exception("trip %s: processing failed; the sweep will retry it", trip_id)
-
-
-def serve(*, host: str = "127.0.0.1", port: int = 8000, workers: int = 1) -> None:
-    """Run the API with uvicorn (the embedded worker too, when no broker is configured)."""
-    import uvicorn
-
-    settings = get_settings()
-    if settings.should_migrate_on_start:
-        migrate()
-    if workers > 1 and not settings.broker_url:
-        log.warning("several API processes without a broker: each runs its own embedded worker")
-    # proxy_headers off: uvicorn would take the client address from X-Forwarded-For of any
-    # request from 127.0.0.1; the service reads that header only as PAVETRACE_TRUSTED_PROXY_HOPS
-    # says (app/core/ratelimit.py)
-    uvicorn.run("app.main:create_app", factory=True, host=host, port=port, workers=workers,
-                log_level="info", proxy_headers=False)
-
-
-def run_worker(*, concurrency: int = 1, loglevel: str = "info") -> None:
-    """Run a Celery worker on the configured broker, with the sweep (``app/trips/jobs.py``)."""
-    settings = get_settings()
-    if not settings.broker_url:
-        raise SystemExit(
-            "pavetrace worker needs PAVETRACE_BROKER_URL (for example redis://localhost:6379/0); "
-            "without it, pavetrace serve processes trips itself."
-        )
-    import workers.tasks  # noqa: F401  (registers the task and the sweep)
-    from workers.celery_app import celery_app
-
-    celery_app.worker_main(
-        ["worker", f"--concurrency={concurrency}", f"--loglevel={loglevel}", "--pool=prefork",
-         "--without-gossip", "--without-mingle"]
-    )

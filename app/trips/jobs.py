@@ -1,8 +1,9 @@
 """Processing trips as jobs: claims under a lease, heartbeats, retries, the sweep.
 
 Both ways to run use this module alone: the Celery task (``workers/tasks.py``) and the
-embedded worker (``app/core/runtime.py``) call :func:`run_trip_job`, and each runs one
-:class:`Sweeper`. The ``trips`` table is the task table; its rows move so:
+embedded worker (``app/core/runtime.py``, given them by ``app.run.job_runners``) call
+:func:`run_trip_job`, and each runs one :class:`Sweeper`. The ``trips`` table is the task
+table; its rows move so:
 
 ``queued`` → ``processing``
     A worker *claims* the trip with one conditional UPDATE (:func:`claim`): it adds one

@@ -27,9 +27,9 @@ from sqlalchemy.orm import Session
 
 from app.core.config import Settings
 from app.core.db import make_engine
-from app.core.runtime import migrate
 from app.devices.service import create_device
 from app.main import create_app
+from app.run import migrate
 
 from .servers import PG_TEMPLATE_DB, SERVERS, ServerUnavailable
 

@@ -18,9 +18,9 @@ from app.agencies.models import AgencyKey
 from app.agencies.service import AgencyKeyError, create_key, key_for
 from app.cli import main
 from app.core.config import Settings, get_settings
-from app.core.runtime import migrate
 from app.devices.service import hash_token
 from app.main import create_app
+from app.run import migrate
 
 from .phone import Phone
 

@@ -20,11 +20,11 @@ from sqlalchemy import create_engine, func, select, text, update
 
 from app.anomalies.models import Anomaly, Detection
 from app.core.config import Settings
-from app.core.runtime import alembic_config
 from app.devices.models import Device
 from app.engine.recording import RecordingError
 from app.importers.native import from_recording
 from app.main import create_app
+from app.run import alembic_config
 from app.trips import jobs
 from app.trips.models import Trip, TripProfile, TripUpload
 from app.trips.service import create_trip, load_recording, read_upload, store_result

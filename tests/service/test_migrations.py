@@ -13,7 +13,7 @@ from alembic.migration import MigrationContext
 from sqlalchemy import create_engine, inspect, text
 
 from app.core.db import Base
-from app.core.runtime import alembic_config, migrate
+from app.run import alembic_config, migrate
 
 
 def _differences(url: str) -> list:

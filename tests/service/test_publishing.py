@@ -262,7 +262,7 @@ def test_sqlite_rtree_keeps_the_devices_through_the_migration(tmp_path):
     from sqlalchemy import create_engine, text
     from sqlalchemy.orm import Session
 
-    from app.core.runtime import alembic_config
+    from app.run import alembic_config
 
     url = f"sqlite:///{tmp_path / 'rtree.sqlite3'}"
     config = alembic_config(url)

@@ -37,10 +37,10 @@ from sqlalchemy.orm import sessionmaker
 
 from app.anomalies.models import Anomaly, Detection
 from app.core.config import Settings
-from app.core.runtime import migrate
 from app.devices.service import create_device
 from app.importers.native import from_recording
 from app.main import create_app
+from app.run import migrate
 from app.simulator.halfcar import random_car
 from app.simulator.road import make_road
 from app.simulator.trip import simulate_trip

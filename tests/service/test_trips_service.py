@@ -15,6 +15,7 @@ from app.core.errors import Conflict
 from app.core.jobs import PROCESS_TRIP, Job, commit_and_dispatch, rollback_and_drop
 from app.core.runtime import EmbeddedWorker
 from app.importers.native import from_recording
+from app.run import job_runners
 from app.simulator import paper_recording, paper_road
 from app.trips import repository
 from app.trips.jobs import run_trip_job
@@ -141,7 +142,8 @@ def test_jobs_are_sent_after_the_commit_and_dropped_on_rollback(sqlite_url):
             sent.append((job.name, tuple(job.args)))
             super().dispatch(job)
 
-    worker = CheckingDispatcher(settings=settings, session_factory=factory)
+    worker = CheckingDispatcher(settings=settings, session_factory=factory,
+                                jobs=job_runners())
     from app.devices.service import create_device
 
     with factory() as s:
