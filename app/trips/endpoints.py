@@ -12,7 +12,7 @@ from app.core.deps import RuntimeDep, SessionDep, SettingsDep
 from app.core.errors import RETRY_AFTER, UNAUTHORIZED, error_response
 from app.core.ratelimit import UPLOADS_LIMITED
 from app.devices.deps import CurrentDevice, RateLimitedDevice
-from app.trips import service
+from app.trips import service, transport
 from app.trips.schemas import ProfileOut, TripAccepted, TripOut, TripPage
 
 router = APIRouter(prefix="/v1/trips", tags=["trips"])
@@ -81,7 +81,7 @@ async def upload_trip(
     # of them at once than the process's decoding slots.
     async with runtime.decode_slots.slot():
         upload = await run_in_threadpool(
-            service.decode_request, body, content_encoding=request.headers.get(
+            transport.decode_request, body, content_encoding=request.headers.get(
                 "content-encoding"), content_type=request.headers.get("content-type"),
             filename=filename, client_trip_id=client_trip_id, vehicle_id=vehicle_id,
             wheelbase_m=wheelbase_m, received_at=time.time(), settings=runtime.settings)

@@ -1,4 +1,5 @@
-"""Processing trips as jobs: claims under a lease, heartbeats, retries, the sweep.
+"""Processing trips as jobs: claims under a lease, heartbeats, retries, the sweep, and what an
+attempt reads (:func:`load_recording`) and stores (:func:`store_result`).
 
 Both ways to run use this module alone: the Celery task (``workers/tasks.py``) and the
 embedded worker (``app/core/runtime.py``, given them by ``app.run.job_runners``) call
@@ -41,21 +42,31 @@ every ``raw_upload_retention_interval_s``, at most ``raw_upload_retention_batch`
 
 from __future__ import annotations
 
+import gzip
 import logging
 import os
 import socket
 import threading
 import time
 from collections.abc import Callable
-from datetime import datetime, timedelta
+from dataclasses import replace
+from datetime import UTC, datetime, timedelta
 
 from sqlalchemy import and_, or_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.anomalies import service as anomalies_service
 from app.core.config import Settings
-from app.core.db import utcnow
+from app.core.db import as_utc, utcnow
+from app.core.errors import ServiceError
+from app.engine.recording import Recording, RecordingError
+from app.engine.results import TripResult
 from app.trips import repository
-from app.trips.models import Trip, TripStatus
+from app.trips.decoding import UNIX_EPOCH_FLOOR, decode_upload
+from app.trips.models import Trip, TripProfile, TripStatus, TripUpload
+from app.trips.schemas import profile_blob, result_json
+from app.vehicles import service as vehicles_service
+from app.vehicles.models import Vehicle
 
 log = logging.getLogger(__name__)
 
@@ -211,8 +222,6 @@ def run_trip_job(
     with its sentence, or the last attempt crashed); "retrying" (the attempt crashed, a
     retry follows its backoff); "skipped" (not claimed, or the lease was lost)."""
     from app.engine import process_recording
-    from app.engine.recording import RecordingError
-    from app.trips.service import load_recording, store_result
 
     with session_factory() as session:
         attempt = claim(session, trip_id, settings=settings)
@@ -388,3 +397,85 @@ class Sweeper:
                               self.settings.sweep_interval_s)
             if self._stop.wait(self.settings.sweep_interval_s):
                 return
+
+
+# -- what an attempt reads and stores ------------------------------------------------------
+
+def load_recording(session: Session, trip: Trip | None) -> Recording:
+    """Import the stored upload again and give it the vehicle's prior (VehicleHints).
+    A trip deleted meanwhile, or whose upload was dropped after its retention, cannot be
+    processed (RecordingError: the attempt ends, and stores nothing on a deleted trip)."""
+    if trip is None:
+        raise RecordingError("The trip was deleted.", "trip_id")
+    upload = session.get(TripUpload, trip.id)
+    if upload is not None and upload.dropped_at is not None:
+        raise RecordingError(
+            "The trip's raw upload was dropped after its retention "
+            "(PAVETRACE_RAW_UPLOAD_RETENTION_DAYS), so it cannot be processed again; its "
+            "result is kept.", "body")
+    if upload is None:
+        raise RecordingError("The trip's upload is missing.", "body")
+    try:
+        decoded = decode_upload(gzip.decompress(upload.data), content_type=upload.content_type,
+                                filename=upload.filename,
+                                received_at=as_utc(trip.uploaded_at).timestamp())
+    except ServiceError as exc:
+        raise RecordingError(exc.detail, exc.field) from None
+    rec = decoded.recording
+    vehicle = session.get(Vehicle, trip.vehicle_id) if trip.vehicle_id is not None else None
+    prior = vehicles_service.prior_hints(vehicle, wheelbase_m=trip.wheelbase_m)
+    own = rec.vehicle
+    hints = replace(
+        own,
+        wheelbase_m=own.wheelbase_m if own.wheelbase_m is not None else prior.wheelbase_m,
+        natural_frequency_hz=own.natural_frequency_hz if own.natural_frequency_hz is not None
+        else prior.natural_frequency_hz,
+        damping_ratio=own.damping_ratio if own.damping_ratio is not None
+        else prior.damping_ratio,
+    )
+    return replace(rec, vehicle=hints)
+
+
+def _start_time(trip: Trip, rec: Recording) -> tuple[datetime, float]:
+    t0 = float(rec.accelerometer.t[0])
+    if trip.start_time_known and t0 > UNIX_EPOCH_FLOOR:
+        return datetime.fromtimestamp(t0, UTC), t0
+    return as_utc(trip.uploaded_at), t0
+
+
+def store_result(
+    *, session: Session, settings: Settings, trip_id: str, claim: int | None,
+    recording: Recording, result: TripResult,
+) -> bool:
+    """Store a trip's result in one transaction: its JSON and profile, the vehicle's estimate,
+    and its detections merged into the anomalies. With a ``claim`` (the attempt number of
+    the worker's lease) the transaction starts with the UPDATE that holds the lease (see
+    :func:`app.trips.jobs.hold_for_result`): False, and nothing written, when the claim no
+    longer holds it (the sweep took the trip back, or another worker has it)."""
+    if claim is not None and not hold_for_result(session, trip_id, claim):
+        return False
+    trip = repository.lock(session, trip_id)
+    if trip is None:
+        return False
+    start_time, t0 = _start_time(trip, recording)
+    sightings = anomalies_service.sightings_from_result(
+        result, settings=settings, start_time=start_time, t0=t0)
+    anomalies_service.merge_trip_detections(session=session, trip_id=trip.id,
+                                            device_id=trip.device_id, sightings=sightings,
+                                            settings=settings)
+    if trip.vehicle_id is not None:
+        vehicles_service.record_estimate(session=session, vehicle_id=trip.vehicle_id,
+                                         trip_id=trip.id, parameters=result.vehicle)
+    trip.result = result_json(result, {s.seq for s in sightings}, t0)
+    trip.anomaly_count = len(trip.result["anomalies"])
+    profile = session.get(TripProfile, trip.id)
+    if profile is None:
+        session.add(TripProfile(trip_id=trip.id, data=profile_blob(result)))
+    else:
+        profile.data = profile_blob(result)
+    trip.distance_m = float(result.distance_m)
+    trip.duration_s = float(result.duration_s)
+    trip.status = TripStatus.done
+    trip.error = None
+    trip.finished_at = utcnow()
+    return True

@@ -1,11 +1,17 @@
 from __future__ import annotations
 
+import json
+import math
+import zlib
 from datetime import datetime
 from typing import Literal
 
 from pydantic import AliasChoices, BaseModel, Field
 
+from app.engine.results import TripResult
 from app.engine.vehicle import VehicleSettings
+from app.geojson import anomaly_dict, diagnostics_dict, roughness_dict
+from app.geojson import number as _num
 
 #: The typical car and the two-axle factor, as the engine has them.
 _CAR = VehicleSettings()
@@ -186,3 +192,47 @@ class TripPage(BaseModel):
     numberMatched: int = Field(description="The device's trips in all")  # noqa: N815
     numberReturned: int = Field(description="The trips on this page")  # noqa: N815
     links: list[TripLink] = Field(description="self, and next while there are more")
+
+
+# -- the stored result's JSON (what TripOut and ProfileOut show) ---------------------------
+
+#: Where the vehicle's parameters came from, as TripOut's vehicle.source names it.
+SOURCE_NAMES = {"recording": "trip", "prior": "vehicle", "default": "default"}
+
+
+def result_json(result: TripResult, public_seqs: set[int], t0: float) -> dict:
+    """The trip's result as ``GET /v1/trips/{id}`` shows it (``TripOut``): the vehicle, the
+    anomalies (``public`` for those in ``public_seqs``), the roughness of every stretch, the
+    diagnostics (cuts in seconds from ``t0``, the recording's start) and the warnings.
+    Anomalies without a finite position or height are left out; no NaN is kept."""
+    v = result.vehicle
+    anomalies = []
+    for i, a in enumerate(result.anomalies):
+        if not all(math.isfinite(x) for x in (a.lat, a.lon, a.height_m, a.length_m)):
+            continue
+        anomalies.append({**anomaly_dict(a), "public": i in public_seqs})
+    return {
+        "vehicle": {
+            "natural_frequency_hz": _num(v.natural_frequency_hz, 4),
+            "damping_ratio": _num(v.damping_ratio, 4),
+            "wheelbase_m": _num(v.wheelbase_m, 3),
+            "source": SOURCE_NAMES.get(v.source, "default"),
+            "identified_frequency_hz": _num(v.identified_frequency_hz, 4),
+            "identified_damping_ratio": _num(v.identified_damping_ratio, 4),
+        },
+        "anomalies": anomalies,
+        "roughness": [roughness_dict(r) for r in result.roughness],
+        "diagnostics": diagnostics_dict(result.diagnostics, t0),
+        "warnings": list(result.diagnostics.warnings),
+    }
+
+
+def profile_blob(result: TripResult) -> bytes:
+    p = result.profile
+    body = {
+        "distance_m": [round(float(x), 3) for x in p.distance_m],
+        "elevation_m": [_num(x, 5) for x in p.elevation_m],
+        "lat": [_num(x, 8) for x in p.lat],
+        "lon": [_num(x, 8) for x in p.lon],
+    }
+    return zlib.compress(json.dumps(body, separators=(",", ":")).encode(), 6)

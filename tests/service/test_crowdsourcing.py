@@ -233,7 +233,8 @@ def test_a_trip_whose_job_was_lost_is_found_by_the_sweep(stack):
     from app.core.db import utcnow
     from app.devices.models import Device
     from app.importers.native import from_recording as _from_recording
-    from app.trips.service import create_trip, read_upload
+    from app.trips.decoding import read_upload
+    from app.trips.service import create_trip
 
     from .builders import parked_recording
 

@@ -26,8 +26,10 @@ from app.importers.native import from_recording
 from app.main import create_app
 from app.run import alembic_config
 from app.trips import jobs
+from app.trips.decoding import read_upload
+from app.trips.jobs import load_recording, store_result
 from app.trips.models import Trip, TripProfile, TripUpload
-from app.trips.service import create_trip, load_recording, read_upload, store_result
+from app.trips.service import create_trip
 
 from .builders import anomaly, parked_recording, trip_result
 from .conftest import TEST_RATE_LIMITS, wait_until

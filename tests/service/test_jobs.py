@@ -19,8 +19,10 @@ from app.core.config import Settings
 from app.core.db import as_utc, utcnow
 from app.importers.native import from_recording
 from app.trips import jobs
+from app.trips.decoding import read_upload
+from app.trips.jobs import store_result
 from app.trips.models import Trip, TripUpload
-from app.trips.service import create_trip, read_upload, store_result
+from app.trips.service import create_trip
 
 from .builders import anomaly, parked_recording, trip_result
 

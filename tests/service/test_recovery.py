@@ -44,8 +44,9 @@ from app.run import migrate
 from app.simulator.halfcar import random_car
 from app.simulator.road import make_road
 from app.simulator.trip import simulate_trip
+from app.trips.decoding import read_upload
 from app.trips.models import Trip, TripUpload
-from app.trips.service import create_trip, read_upload
+from app.trips.service import create_trip
 
 from .builders import parked_recording
 from .conftest import wait_until

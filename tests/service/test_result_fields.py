@@ -20,8 +20,10 @@ from app.devices.service import create_device
 from app.engine.results import Cut, Diagnostics, RoughnessSegment
 from app.geojson import feature_collection
 from app.main import create_app
+from app.trips.jobs import store_result
 from app.trips.models import Trip
-from app.trips.service import result_json, store_result, trip_out
+from app.trips.schemas import result_json
+from app.trips.service import trip_out
 
 from .builders import anomaly, north, parked_recording, trip_result
 

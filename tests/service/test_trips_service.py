@@ -18,9 +18,10 @@ from app.importers.native import from_recording
 from app.run import job_runners
 from app.simulator import paper_recording, paper_road
 from app.trips import repository
+from app.trips.decoding import read_upload
 from app.trips.jobs import run_trip_job
 from app.trips.models import Trip, TripUpload
-from app.trips.service import create_trip, read_trip, read_upload
+from app.trips.service import create_trip, read_trip
 
 from .builders import parked_recording
 

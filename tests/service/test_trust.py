@@ -32,7 +32,7 @@ from app.core.runtime import DecodeSlots
 from app.importers.native import from_recording
 from app.main import create_app
 from app.simulator.export import sensorlogger_zip
-from app.trips import service as trips_service
+from app.trips import transport as trips_transport
 from app.trips.models import Trip, TripUpload
 
 from .builders import parked_recording
@@ -243,14 +243,14 @@ def server(tmp_path, monkeypatch):
     """A real uvicorn server in a thread, on the embedded default, with one decoding slot,
     and a hook that holds the decoding of an upload until the test lets it go."""
     entered, release = threading.Event(), threading.Event()
-    decode = trips_service.decode_request
+    decode = trips_transport.decode_request
 
     def held_decode(*args, **kwargs):
         entered.set()
         release.wait(60)
         return decode(*args, **kwargs)
 
-    monkeypatch.setattr(trips_service, "decode_request", held_decode)
+    monkeypatch.setattr(trips_transport, "decode_request", held_decode)
     settings = Settings(database_url=f"sqlite:///{tmp_path / 'server.sqlite3'}",
                         max_concurrent_decodes=1, decode_wait_s=0.2, decode_retry_after_s=7)
     sock = socket.socket()
