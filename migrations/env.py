@@ -1,4 +1,4 @@
-"""Alembic environment: the URL comes from the Config (set by app.core.runtime.migrate)
+"""Alembic environment: the URL comes from the Config (set by app.run.migrate)
 or from the service's settings (PAVETRACE_DATABASE_URL)."""
 
 from __future__ import annotations

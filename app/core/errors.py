@@ -100,7 +100,7 @@ RETRY_AFTER = {"Retry-After": {
     "description": "Seconds to wait before sending the request again", "required": True,
     "schema": {"type": "integer", "minimum": 1}}}
 
-#: 401 of the routes that need a device's token (app.core.deps.current_device).
+#: 401 of the routes that need a device's token (app.devices.deps.current_device).
 UNAUTHORIZED = {401: error_response(
     "No Authorization: Bearer token, or not a valid one", headers=WWW_AUTHENTICATE)}
 
