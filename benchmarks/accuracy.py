@@ -1,6 +1,7 @@
 """Accuracy of the engine: the paper's numerical cases beside the paper's figures, then
 half-car trips that were not used to tune the engine, then real phones in real cars (the
-real export beside the repository, and realistic simulated trips on held-out seeds).
+real export beside the repository, and realistic simulated trips on held-out seeds), then
+the roughness (IRI) of 100 m stretches against the truth (``benchmarks/roughness.py``).
 
     python benchmarks/accuracy.py [--trips 24] [--quick]
 
@@ -39,6 +40,7 @@ from app.simulator.scenario import score, simulated_trip  # noqa: E402
 from app.simulator.trip import simulate_trip  # noqa: E402
 from benchmarks._common import machine, table  # noqa: E402
 from benchmarks.realworld import report as real_phones_report  # noqa: E402
+from benchmarks.roughness import report as roughness_report  # noqa: E402
 
 #: seeds 1 to 99 were used while the engine was written; these were not
 HELD_OUT_SEEDS = range(1000, 1100)
@@ -248,6 +250,8 @@ def main() -> None:
     ]))
     print("\n## Real phones in real cars\n")
     print(real_phones_report(10 if args.quick else args.realistic_trips))
+    print("\n## Roughness\n")
+    print(roughness_report(2 if args.quick else 5))
     print(f"\n(total {time.perf_counter() - started:.0f} s)")
 
 
