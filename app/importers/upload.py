@@ -17,7 +17,6 @@ import re
 import time
 from pathlib import Path
 
-import orjson
 from pydantic import ValidationError
 
 from app.engine.recording import RecordingError, VehicleHints
@@ -118,14 +117,11 @@ def _imported(native: NativeJson, vehicle: VehicleHints | None) -> ImportedTrip:
 
 
 def _loads(data: bytes):
-    """JSON parsed by orjson (several times faster than the standard library, with its
-    floats made in Rust); what orjson refuses goes to the standard library, which
-    accepts NaN and Infinity (refused later, by name and index) and whose exceptions
-    give the sentence of :func:`_json`."""
-    try:
-        return orjson.loads(data)
-    except orjson.JSONDecodeError:
-        return json.loads(data)
+    """A body that :func:`app.importers.native.read_plain` did not read, parsed by the
+    standard library: its sentences for invalid JSON, NaN read (refused later, by name
+    and index), and nesting past Python's recursion limit a RecursionError (orjson
+    reads 1,000 levels and would let such a body through to a vaguer sentence)."""
+    return json.loads(data)
 
 
 def _json(data: bytes, vehicle: VehicleHints | None) -> ImportedTrip:
