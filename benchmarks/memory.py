@@ -74,7 +74,7 @@ def _stage(rows: list, name: str, fn):
 def run_api(body_path: Path) -> list:
     import app.main  # noqa: F401  (the whole API, as a server process holds it)
     from app.core.config import Settings
-    from app.trips.service import decode_request
+    from app.trips.transport import decode_request
 
     settings = Settings()
     body = body_path.read_bytes()
@@ -89,7 +89,8 @@ def run_api(body_path: Path) -> list:
 def run_worker(body_path: Path) -> list:
     import workers.celery_app  # noqa: F401  (the worker, as its process holds it)
     from app.engine import process_recording
-    from app.trips.service import decode_upload, profile_blob, result_json
+    from app.trips.decoding import decode_upload
+    from app.trips.schemas import profile_blob, result_json
 
     stored = body_path.read_bytes()  # the upload as the API stored it (gzip)
     rows = [["worker imported, stored upload in memory", _status("VmRSS"), _status("VmHWM"),
