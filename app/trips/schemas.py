@@ -227,12 +227,34 @@ def result_json(result: TripResult, public_seqs: set[int], t0: float) -> dict:
     }
 
 
+#: Values written to the profile's JSON at a time: a 3-hour trip's profile (four arrays
+#: of 1.9 million points) never exists as Python floats all at once.
+PROFILE_CHUNK = 65_536
+
+
 def profile_blob(result: TripResult) -> bytes:
+    """The trip's profile as stored (``ProfileOut``'s arrays): compact JSON, zlib level 6.
+
+    Written in chunks of :data:`PROFILE_CHUNK` values into one compressor: the bytes
+    are those of ``zlib.compress(json.dumps(body, separators=(",", ":")).encode(), 6)``
+    of the whole body, in a small part of its memory."""
     p = result.profile
-    body = {
-        "distance_m": [round(float(x), 3) for x in p.distance_m],
-        "elevation_m": [_num(x, 5) for x in p.elevation_m],
-        "lat": [_num(x, 8) for x in p.lat],
-        "lon": [_num(x, 8) for x in p.lon],
-    }
-    return zlib.compress(json.dumps(body, separators=(",", ":")).encode(), 6)
+    columns = (("distance_m", p.distance_m, lambda x: round(float(x), 3)),
+               ("elevation_m", p.elevation_m, lambda x: _num(x, 5)),
+               ("lat", p.lat, lambda x: _num(x, 8)),
+               ("lon", p.lon, lambda x: _num(x, 8)))
+    z = zlib.compressobj(6)
+    out = []
+
+    def write(text: str) -> None:
+        out.append(z.compress(text.encode()))
+
+    for k, (name, values, cell) in enumerate(columns):
+        write(("{" if k == 0 else ",") + json.dumps(name) + ":[")
+        for i in range(0, len(values), PROFILE_CHUNK):
+            write(("," if i else "") + json.dumps(
+                [cell(x) for x in values[i:i + PROFILE_CHUNK]], separators=(",", ":"))[1:-1])
+        write("]")
+    write("}")
+    out.append(z.flush())
+    return b"".join(out)
