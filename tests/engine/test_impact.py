@@ -35,6 +35,14 @@ def _jolt(t, t_hit, amplitude, f_hz=12.0, decay=25.0):
     return (t >= t_hit) * amplitude * np.exp(-decay * u) * np.sin(2 * np.pi * f_hz * u)
 
 
+def _amplitude_for(noise, unit, fs, level, amps):
+    """The amplitude of ``unit`` in ``noise`` whose strength peaks nearest ``level`` (the
+    jolt lies at 30 s)."""
+    s = ImpactSettings()
+    peaks = [strength(noise + a * unit, fs, s)[2990:3030].max() for a in amps]
+    return amps[np.argmin(np.abs(np.array(peaks) - level))]
+
+
 def _to_rate(x, fs_in, fs_out):
     """The sensor's averaging over one period, at a slower rate."""
     q = int(round(fs_in / fs_out))
@@ -112,9 +120,8 @@ def test_a_weak_pair_of_hits_a_wheelbase_apart_is_an_impact_and_a_lone_one_is_no
     s = ImpactSettings()
     # scale a jolt until it stands between the pair's and the lone threshold
     unit = _jolt(t, 30.0, 1.0)
-    amps = np.linspace(0.5, 4.0, 36)
-    level = [strength(noise + a * unit, fs, s)[2990:3030].max() for a in amps]
-    a = amps[np.argmin(np.abs(np.array(level) - 0.5 * (s.threshold + s.pair_threshold)))]
+    a = _amplitude_for(noise, unit, fs, 0.5 * (s.threshold + s.pair_threshold),
+                       np.linspace(0.5, 4.0, 36))
     lone = VerticalSignal(0.0, fs, noise + a * unit, np.zeros(t.size, bool), 0.0)
     pair = VerticalSignal(0.0, fs, noise + a * (unit + _jolt(t, 30.4, 1.0)),
                           np.zeros(t.size, bool), 0.0)
@@ -164,9 +171,8 @@ def test_a_weak_run_one_delay_ahead_of_a_lone_strong_hit_is_not_its_front_hit():
     noise = _road_noise(rng, t.size, fs, rms=0.5)
     s = ImpactSettings()
     unit = _jolt(t, 30.0, 1.0)
-    amps = np.linspace(0.2, 3.0, 57)
-    level = [strength(noise + a * unit, fs, s)[2990:3030].max() for a in amps]
-    ripple = amps[np.argmin(np.abs(np.array(level) - 0.5 * (s.edge + s.pair_threshold)))]
+    ripple = _amplitude_for(noise, unit, fs, 0.5 * (s.edge + s.pair_threshold),
+                            np.linspace(0.2, 3.0, 57))
     hit = 30.0 + delay
     acc = noise + ripple * unit - 8.0 * _jolt(t, hit, 1.0, decay=60.0)
     found = find_impacts(VerticalSignal(0.0, fs, acc, np.zeros(t.size, bool), 0.0),
