@@ -8,12 +8,12 @@ import sys
 from typing import Annotated
 
 from fastapi import Depends, Request
-from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials
 
 from app.agencies.service import key_for
 from app.core.deps import SessionDep
 from app.core.errors import ServiceError, error_response
-from app.devices.deps import current_device
+from app.devices.deps import bearer, current_device
 from app.devices.models import Device
 
 #: The header an agency's key goes in. Never in the query string: URLs end up in access
@@ -31,7 +31,6 @@ _api_key = APIKeyHeader(
     name=API_KEY_HEADER, auto_error=False, scheme_name="AgencyKey",
     description="An agency's key, from `pavetrace agency-key create NAME`: shows the anomalies "
     "not yet published (seen by fewer than PAVETRACE_PUBLISH_MIN_DEVICES devices)")
-_bearer = HTTPBearer(auto_error=False, description="The token from POST /v1/devices")
 
 #: The challenges a 401 of the anomaly routes carries, as an OpenAPI response header.
 _CHALLENGE_HEADER = {"WWW-Authenticate": {
@@ -73,7 +72,7 @@ def current_agency(
 
 def optional_device(
     session: SessionDep,
-    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
 ) -> Device | None:
     """The device whose token is in ``Authorization: Bearer ...``; None without one (401 for
     a token that is no device's, as :func:`app.devices.deps.current_device`)."""

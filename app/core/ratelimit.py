@@ -71,18 +71,17 @@ def client_address(request: Request, trusted_proxy_hops: int) -> str:
     N > 0, the address N entries from the right of X-Forwarded-For (all its headers joined),
     the one the outermost of the N trusted proxies saw. Each proxy appends the address it
     received the request from, so whatever the client wrote into the header itself stands
-    further left and is never used. With fewer entries than N, the leftmost (the request
-    passed fewer proxies); without the header, the peer's."""
+    further left and is never used. With fewer entries than N, or without the header, the
+    peer's: such a request did not come through the N proxies, so every entry of its
+    header may be the client's own."""
     peer = request.client.host if request.client and request.client.host else "unknown"
     if trusted_proxy_hops <= 0:
         return peer
     forwarded = [part.strip() for header in request.headers.getlist("x-forwarded-for")
                  for part in header.split(",") if part.strip()]
-    if not forwarded:
+    if len(forwarded) < trusted_proxy_hops:
         return peer
-    chosen = forwarded[-trusted_proxy_hops] if len(forwarded) >= trusted_proxy_hops \
-        else forwarded[0]
-    return chosen[:_MAX_ADDRESS_CHARS]
+    return forwarded[-trusted_proxy_hops][:_MAX_ADDRESS_CHARS]
 
 
 def _item(rate: str) -> RateLimitItem | None:

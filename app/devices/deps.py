@@ -14,12 +14,13 @@ from app.core.ratelimit import RateLimitsDep, refuse_uploads_over_limit
 from app.devices.models import Device
 from app.devices.service import device_for_token
 
-_bearer = HTTPBearer(auto_error=False, description="The token from POST /v1/devices")
+#: The device's bearer token (also read, optionally, by the public anomaly routes).
+bearer = HTTPBearer(auto_error=False, description="The token from POST /v1/devices")
 
 
 def current_device(
     session: SessionDep,
-    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
 ) -> Device:
     """The device whose token is in ``Authorization: Bearer ...`` (401 otherwise)."""
     if credentials is None or credentials.scheme.lower() != "bearer" or not credentials.credentials:

@@ -404,6 +404,15 @@ def test_behind_a_trusted_proxy_the_forwarded_address_counts(limited):
     assert _register(c, headers={"X-Forwarded-For": client_b}).status_code == 201
 
 
+def test_a_forwarded_header_shorter_than_the_trusted_hops_is_the_clients_own(limited):
+    """Two trusted proxies append two entries; a request with one entry came around them,
+    and that entry is whatever its sender wrote: the peer's address counts, not it."""
+    c = limited(trusted_proxy_hops=2, registration_rate_limit="2/hour")
+    for _ in range(2):
+        assert _register(c, headers={"X-Forwarded-For": _address()}).status_code == 201
+    assert _register(c, headers={"X-Forwarded-For": _address()}).status_code == 429
+
+
 def test_uploads_beyond_the_limit_are_429_for_that_device_only(limited):
     c = limited(upload_rate_limit="3/hour")
     phone, other = Phone(c, "uploads a lot"), Phone(c, "uploads once")
