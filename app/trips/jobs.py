@@ -444,15 +444,16 @@ def _start_time(trip: Trip, rec: Recording) -> tuple[datetime, float]:
 
 
 def store_result(
-    *, session: Session, settings: Settings, trip_id: str, claim: int | None,
+    *, session: Session, settings: Settings, trip_id: str, claim: int,
     recording: Recording, result: TripResult,
 ) -> bool:
     """Store a trip's result in one transaction: its JSON and profile, the vehicle's estimate,
-    and its detections merged into the anomalies. With a ``claim`` (the attempt number of
-    the worker's lease) the transaction starts with the UPDATE that holds the lease (see
-    :func:`app.trips.jobs.hold_for_result`): False, and nothing written, when the claim no
-    longer holds it (the sweep took the trip back, or another worker has it)."""
-    if claim is not None and not hold_for_result(session, trip_id, claim):
+    and its detections merged into the anomalies. The transaction starts with the UPDATE
+    that holds the lease of ``claim`` (the attempt number of the worker's lease) and makes
+    the trip done (see :func:`app.trips.jobs.hold_for_result`): False, and nothing written,
+    when the claim no longer holds it (the sweep took the trip back, or another worker has
+    it)."""
+    if not hold_for_result(session, trip_id, claim):
         return False
     trip = repository.lock(session, trip_id)
     if trip is None:
@@ -475,7 +476,4 @@ def store_result(
         profile.data = profile_blob(result)
     trip.distance_m = float(result.distance_m)
     trip.duration_s = float(result.duration_s)
-    trip.status = TripStatus.done
-    trip.error = None
-    trip.finished_at = utcnow()
     return True

@@ -74,7 +74,7 @@ def _store(session, settings, label: str):
                 source="pavetrace-json", notes=[], start_time_known=True, attempts=1)
     session.add(trip)
     session.flush()
-    assert store_result(session=session, settings=settings, trip_id=trip.id, claim=None,
+    assert store_result(session=session, settings=settings, trip_id=trip.id, claim=1,
                         recording=parked_recording(start_unix_s=T0), result=_result())
     session.flush()
     return trip, token
