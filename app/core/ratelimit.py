@@ -122,13 +122,16 @@ class RateLimits:
         stats = self.limiter.limiter.get_window_stats(item, KEY_NAMESPACE, scope, key)
         return max(1, math.ceil(stats.reset_time - time.time()))
 
-    def hit(self, item: RateLimitItem | None, scope: str, key: str) -> int | None:
-        """Count one request; None when it is within the limit (or there is none), else the
-        seconds to wait. A storage that does not answer lets the request through."""
+    def hit(self, item: RateLimitItem | None, scope: str, key: str, *,
+            count: bool = True) -> int | None:
+        """Count one request (only check, without ``count``); None when it is within the
+        limit (or there is none), else the seconds to wait. A storage that does not answer
+        lets the request through."""
         if item is None:
             return None
         try:
-            if self.limiter.limiter.hit(item, KEY_NAMESPACE, scope, key):
+            check = self.limiter.limiter.hit if count else self.limiter.limiter.test
+            if check(item, KEY_NAMESPACE, scope, key):
                 return None
             return self.retry_after_s(item, scope, key)
         except Exception:
@@ -167,10 +170,19 @@ def limit_registrations(request: Request, runtime: RuntimeDep, limits: RateLimit
 
 
 def refuse_uploads_over_limit(limits: RateLimits, device_id: str) -> None:
-    """429 when the device ``device_id`` sent as many uploads as its limit allows (the
-    dependency of the upload route is ``app.devices.deps.limit_uploads``)."""
-    wait = limits.hit(limits.uploads, "uploads", device_id)
+    """429 when the device ``device_id`` has stored as many new trips as its limit allows
+    (the dependency of the upload route is ``app.devices.deps.limit_uploads``). Only
+    checks: an upload counts once it is stored as a new trip (:func:`count_upload`), so
+    a body refused (413, 415, 422, 503 with Retry-After) or a retry of a stored one (200)
+    costs the device nothing. Uploads at the same moment may pass the check together
+    and go over the limit by as many."""
+    wait = limits.hit(limits.uploads, "uploads", device_id, count=False)
     if wait is not None:
         raise TooManyRequests(
             f"This device sent more uploads than it may (at most {_period(limits.uploads)}); "
             f"send this one again in {wait} s.", retry_after_s=wait)
+
+
+def count_upload(limits: RateLimits, device_id: str) -> None:
+    """Count a new trip stored for the device ``device_id`` within its upload limit."""
+    limits.hit(limits.uploads, "uploads", device_id)

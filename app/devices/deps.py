@@ -40,11 +40,12 @@ CurrentDevice = Annotated[Device, Depends(current_device)]
 
 
 def limit_uploads(device: CurrentDevice, limits: RateLimitsDep) -> Device:
-    """429 when this device sent as many uploads as its limit allows (after its token was
-    checked: the count is the device's, whatever token it holds)."""
+    """429 when this device stored as many new trips as its upload limit allows (after its
+    token was checked: the count is the device's, whatever token it holds); the route
+    counts the upload once it is stored (``app.core.ratelimit.count_upload``)."""
     refuse_uploads_over_limit(limits, device.id)
     return device
 
 
-#: A route parameter: the device, once its upload was counted within its limit.
+#: A route parameter: the device, once it was found within its upload limit.
 RateLimitedDevice = Annotated[Device, Depends(limit_uploads)]

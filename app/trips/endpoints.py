@@ -10,7 +10,7 @@ from fastapi.responses import JSONResponse
 from app.anomalies.endpoints import own_url
 from app.core.deps import RuntimeDep, SessionDep, SettingsDep
 from app.core.errors import RETRY_AFTER, UNAUTHORIZED, error_response
-from app.core.ratelimit import UPLOADS_LIMITED
+from app.core.ratelimit import UPLOADS_LIMITED, RateLimitsDep, count_upload
 from app.devices.deps import CurrentDevice, RateLimitedDevice
 from app.trips import service, transport
 from app.trips.schemas import ProfileOut, TripAccepted, TripOut, TripPage
@@ -68,6 +68,7 @@ async def upload_trip(
     session: SessionDep,
     device: RateLimitedDevice,
     runtime: RuntimeDep,
+    limits: RateLimitsDep,
     vehicle_id: Annotated[str | None, Query(min_length=1, max_length=100)] = None,
     wheelbase_m: Annotated[float | None, Query(ge=1.0, le=8.0)] = None,
     client_trip_id: Annotated[str | None, Query(min_length=1, max_length=200)] = None,
@@ -87,6 +88,8 @@ async def upload_trip(
             wheelbase_m=wheelbase_m, received_at=time.time(), settings=runtime.settings)
     trip, created = await run_in_threadpool(
         service.create_trip, session=session, device=device, upload=upload)
+    if created:  # a retry of a stored trip, or a refused body, costs nothing of the limit
+        count_upload(limits, device.id)
     return JSONResponse(
         {"trip_id": trip.id, "status": trip.status},
         status_code=202 if created else 200,

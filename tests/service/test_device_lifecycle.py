@@ -404,6 +404,21 @@ def test_behind_a_trusted_proxy_the_forwarded_address_counts(limited):
     assert _register(c, headers={"X-Forwarded-For": client_b}).status_code == 201
 
 
+def test_only_new_trips_count_against_the_upload_limit(limited):
+    """A retry of a stored trip (200) and a body refused (422) cost nothing of the limit:
+    a phone that sends again what it was told to send again is not locked out."""
+    c = limited(upload_rate_limit="2/hour")
+    phone = Phone(c, "retries")
+    assert phone.upload(parked_recording(seed=1), "count-1").status_code == 202
+    for _ in range(3):
+        assert phone.upload(parked_recording(seed=1), "count-1").status_code == 200
+    bad = c.post("/v1/trips", content=b'{"client_trip_id": "bad"}',
+                 headers={**phone.headers, "Content-Type": "application/json"})
+    assert bad.status_code == 422, bad.text
+    assert phone.upload(parked_recording(seed=2), "count-2").status_code == 202
+    assert phone.upload(parked_recording(seed=3), "count-3").status_code == 429
+
+
 def test_a_forwarded_header_shorter_than_the_trusted_hops_is_the_clients_own(limited):
     """Two trusted proxies append two entries; a request with one entry came around them,
     and that entry is whatever its sender wrote: the peer's address counts, not it."""
