@@ -5,7 +5,7 @@ from __future__ import annotations
 import uuid
 from datetime import UTC, datetime
 
-from sqlalchemy import Engine, MetaData, create_engine, event
+from sqlalchemy import Engine, MetaData, create_engine, event, text
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 
 NAMING = {
@@ -23,6 +23,17 @@ class Base(DeclarativeBase):
 
 def utcnow() -> datetime:
     return datetime.now(UTC)
+
+
+def database_now(session: Session) -> datetime:
+    """The time by the database's clock on PostgreSQL (``clock_timestamp()``, the moment of
+    the call, not of the transaction's start), this process's on SQLite (one host).
+
+    Leases and backoffs compared by several hosts must share one clock: a worker whose
+    own clock runs 30 s ahead would see every other worker's lease as lapsed."""
+    if session.get_bind().dialect.name == "postgresql":
+        return as_utc(session.scalar(text("SELECT clock_timestamp()")))
+    return utcnow()
 
 
 def as_utc(value: datetime | None) -> datetime | None:

@@ -57,7 +57,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.anomalies import service as anomalies_service
 from app.core.config import Settings
-from app.core.db import as_utc, utcnow
+from app.core.db import as_utc, database_now
 from app.core.errors import ServiceError
 from app.engine.recording import Recording, RecordingError
 from app.engine.results import TripResult
@@ -115,7 +115,7 @@ def claim(session: Session, trip_id: str, *, settings: Settings, now: datetime |
     """Make the trip processing under a new lease if it is queued and past its backoff, or
     processing under a lease that lapsed; returns the attempt number (the claim), or None
     when the trip is not there to take (done, failed, in backoff, or held by a live lease)."""
-    now = now or utcnow()
+    now = now or database_now(session)
     ready = and_(Trip.status == TripStatus.queued,
                  or_(Trip.retry_at.is_(None), Trip.retry_at <= now))
     stmt = (
@@ -133,7 +133,7 @@ def claim(session: Session, trip_id: str, *, settings: Settings, now: datetime |
 def renew(session: Session, trip_id: str, claim: int, *, settings: Settings,
           now: datetime | None = None) -> bool:
     """Extend the lease by ``lease_s`` from now; False when this claim no longer holds it."""
-    now = now or utcnow()
+    now = now or database_now(session)
     return _update(session, _holds(trip_id, claim),
                    lease_expires_at=now + timedelta(seconds=settings.lease_s)) == 1
 
@@ -144,14 +144,14 @@ def hold_for_result(session: Session, trip_id: str, claim: int,
     if, and only if, this claim still holds it (and its row stays locked until the commit).
     False: the sweep or another worker took it; store nothing."""
     return _update(session, _holds(trip_id, claim), status=TripStatus.done, error=None,
-                   finished_at=now or utcnow(), lease_expires_at=None) == 1
+                   finished_at=now or database_now(session), lease_expires_at=None) == 1
 
 
 def fail(session: Session, trip_id: str, claim: int, error: str,
          now: datetime | None = None) -> bool:
     """End the trip failed with ``error`` if this claim still holds it."""
     return _update(session, _holds(trip_id, claim), status=TripStatus.failed, error=error,
-                   finished_at=now or utcnow(), lease_expires_at=None) == 1
+                   finished_at=now or database_now(session), lease_expires_at=None) == 1
 
 
 def after_crash(session: Session, trip_id: str, claim: int, *, settings: Settings,
@@ -159,7 +159,7 @@ def after_crash(session: Session, trip_id: str, claim: int, *, settings: Setting
     """After an attempt that crashed: "retrying" (queued again, not claimed before its
     backoff is over) or, after ``max_attempts``, "failed" with a sentence. "lost" when this
     claim no longer held the trip."""
-    now = now or utcnow()
+    now = now or database_now(session)
     if claim >= settings.max_attempts:
         return "failed" if fail(session, trip_id, claim, crashed_sentence(claim), now) \
             else "lost"
@@ -271,7 +271,7 @@ def sweep(*, session: Session, settings: Settings, include_fresh: bool = False,
     ids whose jobs to send once the session commits. ``include_fresh``: every queued trip
     past its backoff, however recently its job was sent (the embedded worker's queue, in
     memory, is empty after a restart)."""
-    now = now or utcnow()
+    now = now or database_now(session)
     lapsed = session.execute(
         select(Trip.id, Trip.attempts, Trip.lease_owner).where(_lapsed(now))
         .order_by(Trip.lease_expires_at).limit(limit).with_for_update(skip_locked=True)
@@ -311,7 +311,7 @@ def drop_expired_uploads(*, session: Session, settings: Settings,
     failed (their results stay); returns those trips' ids. Nothing with a retention of 0."""
     if settings.raw_upload_retention_days <= 0:
         return []
-    now = now or utcnow()
+    now = now or database_now(session)
     cutoff = now - timedelta(days=settings.raw_upload_retention_days)
     return repository.drop_uploads_before(session, cutoff, now=now,
                                           limit=settings.raw_upload_retention_batch)

@@ -206,3 +206,23 @@ def test_the_sweep_takes_back_lapsed_leases_and_sends_what_is_due(session, trip_
 def test_a_lease_shorter_than_two_heartbeats_is_refused():
     with pytest.raises(ValidationError, match="at least twice PAVETRACE_HEARTBEAT_S"):
         Settings(lease_s=8, heartbeat_s=5)
+
+
+@pytest.mark.parametrize("db_url", [pytest.param("postgresql", marks=pytest.mark.postgres)],
+                         indirect=True)
+def test_leases_are_kept_by_the_databases_clock(session, trip_factory, settings, monkeypatch):
+    """A worker whose own clock runs an hour slow still sets a lease that lives lease_s
+    from the database's now, so the other hosts see it live (and one an hour fast would
+    not see theirs lapsed)."""
+    trip = trip_factory()
+    slow = utcnow() - timedelta(hours=1)
+    import app.core.db as db
+
+    monkeypatch.setattr(db, "utcnow", lambda: slow)
+    monkeypatch.setattr(jobs, "utcnow", lambda: slow, raising=False)
+    assert jobs.claim(session, trip.id, settings=settings, owner="slow:1") == 1
+    server_now = as_utc(session.scalar(select(func.clock_timestamp())))
+    lease = as_utc(_row(session, trip.id).lease_expires_at)
+    assert abs((lease - server_now).total_seconds() - settings.lease_s) < 5
+    # another worker (no clock injected) finds it held
+    assert jobs.claim(session, trip.id, settings=settings, owner="other:2") is None
