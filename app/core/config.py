@@ -134,24 +134,15 @@ class Settings(BaseSettings):
             return self.migrate_on_start
         return self.is_sqlite
 
-    @field_validator("allowed_hosts", mode="before")
+    @field_validator("allowed_hosts", "cors_origins", mode="before")
     @classmethod
-    def _split_hosts(cls, value):
+    def _comma_list(cls, value):
+        """A list given as ``a, b, c`` (or as JSON) in the environment."""
         if isinstance(value, str):
             text = value.strip()
             if text.startswith("["):
                 return json.loads(text)
-            return [h.strip() for h in text.split(",") if h.strip()]
-        return value
-
-    @field_validator("cors_origins", mode="before")
-    @classmethod
-    def _split_origins(cls, value):
-        if isinstance(value, str):
-            text = value.strip()
-            if text.startswith("["):
-                return json.loads(text)
-            return [o.strip() for o in text.split(",") if o.strip()]
+            return [part.strip() for part in text.split(",") if part.strip()]
         return value
 
     @field_validator("cors_origins")

@@ -70,6 +70,18 @@ def long_drive():
                          cruise_speed_mps=7.0).recording
 
 
+def _claimed_upload(client, factory, drive, label: str, who: str = "a worker"):
+    """A phone uploads ``drive`` as ``label``; once a worker claimed it: the phone, the trip's
+    id and the claim's owner (host:pid)."""
+    phone = Phone(client, label.replace("-", " "))
+    r = phone.upload(drive, label, vehicle_id="car")
+    assert r.status_code == 202, r.text
+    trip_id = r.json()["trip_id"]
+    owner = wait_until(lambda: _processing_owner(factory, trip_id), PROCESS_START_S,
+                       f"{who} to claim the trip")
+    return phone, trip_id, owner
+
+
 def _trip_row(factory, trip_id: str) -> Trip:
     with factory() as s:
         return s.get(Trip, trip_id)
@@ -155,7 +167,7 @@ def _start_worker(settings: Settings, log_path: Path) -> subprocess.Popen:
              "info"], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
             start_new_session=True)
     wait_until(lambda: proc.poll() is not None or "ready." in log_path.read_text(),
-          PROCESS_START_S, "the second worker to start", interval=0.2)
+               PROCESS_START_S, "the second worker to start", interval=0.2)
     if proc.poll() is not None:
         raise AssertionError(f"the worker exited: {log_path.read_text()[-2000:]}")
     return proc
@@ -193,12 +205,7 @@ def stack(production_settings, tmp_path) -> Iterator[tuple]:
 def test_a_worker_killed_mid_trip_is_done_by_another_within_90_s(stack, production_settings,
                                                                  long_drive):
     client, factory = stack
-    phone = Phone(client, "killed worker")
-    r = phone.upload(long_drive, "killed-worker", vehicle_id="car")
-    assert r.status_code == 202, r.text
-    trip_id = r.json()["trip_id"]
-    owner = wait_until(lambda: _processing_owner(factory, trip_id), PROCESS_START_S,
-                  "a worker to claim the trip")
+    phone, trip_id, owner = _claimed_upload(client, factory, long_drive, "killed-worker")
     worker = _parent_worker(_pid_of(owner), production_settings.database_url)
     killed_at = _kill(worker)  # the whole worker: its pool process dies with it
     wait_until(lambda: _gone(_pid_of(owner)), 10, "the killed worker's pool process to die")
@@ -225,12 +232,7 @@ def test_the_redelivered_message_of_a_killed_pool_process_is_dropped(
     import redis
 
     client, factory = stack
-    phone = Phone(client, "killed pool process")
-    r = phone.upload(long_drive, "killed-pool-process", vehicle_id="car")
-    assert r.status_code == 202, r.text
-    trip_id = r.json()["trip_id"]
-    owner = wait_until(lambda: _processing_owner(factory, trip_id), PROCESS_START_S,
-                  "a worker to claim the trip")
+    phone, trip_id, owner = _claimed_upload(client, factory, long_drive, "killed-pool-process")
     killed_at = _kill(_pid_of(owner))
     broker = redis.Redis.from_url(production_settings.broker_url)
     try:
@@ -240,7 +242,7 @@ def test_the_redelivered_message_of_a_killed_pool_process_is_dropped(
             return _messages_of(broker, trip_id) == 0
 
         wait_until(drained, 30, "the redelivered message to be received and acknowledged",
-              interval=0.1)
+                   interval=0.1)
         time.sleep(1.0)
         assert drained()
     finally:
@@ -304,12 +306,8 @@ def test_pavetrace_serve_killed_mid_trip_takes_it_back_when_started_again(tmp_pa
     proc = _serve(url, port, log_path)
     try:
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=60) as http:
-            phone = Phone(http, "killed serve")
-            r = phone.upload(long_drive, "killed-serve", vehicle_id="car")
-            assert r.status_code == 202, r.text
-            trip_id = r.json()["trip_id"]
-            owner = wait_until(lambda: _processing_owner(factory, trip_id), PROCESS_START_S,
-                          "the embedded worker to claim the trip")
+            phone, trip_id, owner = _claimed_upload(http, factory, long_drive, "killed-serve",
+                                                    "the embedded worker")
             assert _pid_of(owner) == proc.pid
             killed_at = _kill(proc.pid)
             proc.wait(10)
@@ -358,7 +356,7 @@ def test_a_trip_that_always_crashes_ends_failed_after_max_attempts(tmp_path):
         started = time.monotonic()
         with TestClient(create_app(settings)):  # its sweep sends the queued trip on start
             row = wait_until(lambda: (t := _trip_row(factory, trip_id)).status == "failed" and t,
-                        30, "the trip to fail")
+                             30, "the trip to fail")
             failed_s = time.monotonic() - started
         assert row.attempts == 3
         assert row.error == ("The trip could not be processed after 3 attempts (an internal "
