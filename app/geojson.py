@@ -47,6 +47,7 @@ def roughness_dict(r: RoughnessSegment) -> dict:
         "start_m": number(r.start_m, 2), "end_m": number(r.end_m, 2),
         "iri_m_per_km": number(r.iri_m_per_km, 3), "lat": number(r.lat, 8),
         "lon": number(r.lon, 8), "coverage": number(r.coverage, 3),
+        "profile_iri_m_per_km": number(r.profile_iri_m_per_km, 3),
     }
 
 

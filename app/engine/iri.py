@@ -1,5 +1,15 @@
 """International Roughness Index (IRI) of a longitudinal road profile.
 
+Two ways are here. :func:`iri` and :func:`iri_segments` run ASTM E1926 over a
+profile as it is. :func:`level_iri` estimates the IRI a phone cannot measure
+directly: the golden car responds most to wavelengths of 1.5 to 4 m (about two
+thirds of its output on an ISO 8608 road), where a phone on the car's body sees the
+road through the wheelbase's nulls and the wheels' hop; so the road's level
+``Gd(n0)`` is measured in the band the phone resolves (11 to 30 m) and the IRI
+follows from the level as the golden car's response to an ISO 8608 road of that
+level (the expected rectified slope of a Gaussian road, ``sqrt(2/pi)`` times its
+RMS).
+
 The IRI is the average rectified suspension slope of the "golden car", a quarter
 car with fixed parameters driven over the profile at 80 km/h, in m/km. This
 module follows ASTM E1926 and Sayers (1995): the golden car's state-transition
@@ -12,12 +22,17 @@ References
    of Roads from Longitudinal Profile Measurements".
 .. [2] M. W. Sayers, "On the calculation of International Roughness Index from
    longitudinal road profile", Transportation Research Record 1501, 1995, pp. 1-12.
+.. [3] ISO 8608:2016, "Mechanical vibration -- Road surface profiles -- Reporting of
+   measured data": ``Gd(n) = Gd(n0) (n / n0)^-w``, ``n0 = 0.1`` cycles/m, ``w = 2``.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.linalg import expm
+from scipy.signal import butter, sosfiltfilt
 
 #: Golden-car parameters per unit sprung mass (ASTM E1926; Sayers 1995, eq. 1-4):
 #: tyre stiffness k1, suspension stiffness k2 (1/s^2), suspension damping c (1/s)
@@ -32,6 +47,19 @@ GOLDEN_SPEED_MPS = 80.0 / 3.6
 MOVING_AVERAGE_M = 0.25
 #: Length of profile whose slope initialises the golden car (m).
 INIT_LENGTH_M = 11.0
+#: ISO 8608's reference spatial frequency n0 (cycles/m) and its waviness w, with which
+#: :func:`level_iri` extends the level measured in its band to all wavelengths.
+ISO8608_N0 = 0.1
+ISO8608_WAVINESS = 2.0
+#: Order of the Butterworth band-pass that isolates the band :func:`level_iri` measures
+#: (run forwards and backwards: zero phase, twice the order).
+LEVEL_BAND_ORDER = 4
+#: The least profile (m) inside a stretch's window, in runs long enough for the
+#: band-pass, from which :func:`level_iri` measures a level; with less, no value.
+LEVEL_MIN_SUPPORT_M = 50.0
+#: Spatial frequencies (cycles/m) over which the golden car's response to an ISO 8608
+#: road is integrated: wavelengths of 1 km down to 5 cm (beyond both, nothing counts).
+_RESPONSE_N = (1e-3, 20.0)
 
 
 def golden_car_system() -> tuple[np.ndarray, np.ndarray]:
@@ -281,6 +309,134 @@ def iri_segments(
                 continue
             out.append((float(start), float(end), float(np.mean(rs[chunk]) * 1000.0)))
     return out
+
+
+@lru_cache(maxsize=8)
+def iri_per_root_level(waviness: float = ISO8608_WAVINESS) -> float:
+    """IRI (m/km) of a Gaussian road with the ISO 8608 PSD ``Gd(n0) (n / n0)^-w``, per
+    ``sqrt(Gd(n0))`` (``Gd(n0)`` in m^3).
+
+    The golden car's suspension slope is a linear response to the road: its variance
+    is ``sigma^2 = int |2 pi n H(2 pi n v)|^2 M(n)^2 Gd(n) dn``, with ``H`` the gain
+    from elevation to stroke (:func:`golden_car_response`) at v = 80 km/h and ``M``
+    the 250 mm moving average (``sinc(0.25 n)``); a Gaussian's mean absolute value is
+    ``sqrt(2 / pi) sigma``, and the IRI is that mean in m/km.
+
+    Examples
+    --------
+    >>> round(iri_per_root_level() * (256e-6) ** 0.5, 1)  # ISO 8608 class C's centre
+    8.7
+    """
+    n = np.linspace(*_RESPONSE_N, 200_001)
+    slope_gain = np.abs(2 * np.pi * n * golden_car_response(2 * np.pi * n * GOLDEN_SPEED_MPS))
+    psd = (n / ISO8608_N0) ** -float(waviness)
+    power = slope_gain**2 * np.sinc(MOVING_AVERAGE_M * n) ** 2 * psd
+    return float(1000.0 * np.sqrt(2.0 / np.pi) * np.sqrt(np.trapezoid(power, n)))
+
+
+def level_iri(
+    distance_m: np.ndarray,
+    elevation_m: np.ndarray,
+    stretches: list[tuple[float, float]],
+    *,
+    band_m: tuple[float, float] = (11.0, 30.0),
+    pad_m: float = 200.0,
+    amplitude_gain: float = 1.0,
+) -> np.ndarray:
+    """IRI (m/km) of each stretch from the road's ISO 8608 level in a band of wavelengths.
+
+    The profile's finite runs (NaN marks what cannot be trusted) are band-passed to
+    wavelengths ``band_m``; over each stretch widened by ``pad_m`` on both sides the
+    band's mean square ``P`` gives the level, since for ``Gd(n) = Gd(n0) (n0 / n)^2``
+    the band holds ``Gd(n0) int |B(n)|^4 (n0 / n)^2 dn``
+    (``B`` the band-pass, run forwards and backwards; ``n0^2 (L_hi - L_lo)`` for an
+    ideal band); the profile's amplitude in the band
+    is divided by ``amplitude_gain`` (the share of the road's amplitude the engine's
+    profile keeps there, measured on simulated trips) and the IRI is
+    ``iri_per_root_level() sqrt(Gd(n0))``. The estimate holds for roads whose
+    spectrum falls as ISO 8608's (w = 2); a road with more short-wave roughness
+    than that (w < 2) comes out smoother than it is, one with less rougher.
+
+    Parameters
+    ----------
+    distance_m : (n,) array_like
+        Uniformly spaced, increasing distance (m).
+    elevation_m : (n,) array_like
+        Profile elevation (m); NaN where it cannot be trusted.
+    stretches : list of (start_m, end_m)
+        The stretches to estimate.
+    band_m : (float, float)
+        Shortest and longest wavelength of the band (m).
+    pad_m : float
+        How far either side of a stretch its level is measured (m).
+    amplitude_gain : float
+        The profile's amplitude over the road's in the band (positive).
+
+    Returns
+    -------
+    (len(stretches),) ndarray
+        NaN for a stretch with under :data:`LEVEL_MIN_SUPPORT_M` of band-passed
+        profile in its window (runs shorter than twice the band's longest wavelength
+        give none).
+
+    Raises
+    ------
+    ValueError
+        If the arrays differ in shape, the distance is not uniform, or a setting is
+        not positive.
+
+    Examples
+    --------
+    >>> x = np.arange(0.0, 300.0, 0.05)
+    >>> z = 0.01 * np.sin(2 * np.pi * x / 20.0)  # 20 m waves 1 cm high: the band's
+    >>> round(float(level_iri(x, z, [(100.0, 200.0)])[0]), 1)  # power of ISO 8608 class C
+    9.0
+    """
+    d = np.asarray(distance_m, dtype=float)
+    p = np.asarray(elevation_m, dtype=float)
+    lo, hi = (float(b) for b in band_m)
+    if d.ndim != 1 or d.shape != p.shape:
+        raise ValueError(
+            f"distance_m and elevation_m must be 1-D of one length, got {d.shape} and {p.shape}"
+        )
+    if not 0 < lo < hi or not pad_m >= 0 or not amplitude_gain > 0:
+        raise ValueError(
+            f"band_m must be two increasing positive wavelengths, pad_m non-negative and "
+            f"amplitude_gain positive; got {band_m}, {pad_m} and {amplitude_gain}"
+        )
+    out = np.full(len(stretches), np.nan)
+    if d.size < 2 or not stretches:
+        return out
+    dx = _check_spacing(float(d[1] - d[0]))
+    sos = butter(LEVEL_BAND_ORDER, [1.0 / hi, 1.0 / lo], btype="band", fs=1.0 / dx,
+                 output="sos")
+    band = np.full(p.size, np.nan)
+    for a, b in _finite_runs(p):
+        if (b - a) * dx >= 2.0 * hi:
+            band[a:b] = sosfiltfilt(sos, p[a:b] - np.mean(p[a:b]))
+    level_per_power = 1.0 / _band_share(sos, dx, lo, hi)
+    gain = iri_per_root_level(ISO8608_WAVINESS)
+    squared = np.where(np.isfinite(band), band**2, 0.0)
+    cum_power = np.concatenate(([0.0], np.cumsum(squared)))
+    cum_count = np.concatenate(([0], np.cumsum(np.isfinite(band))))
+    for k, (start, end) in enumerate(stretches):
+        i0, i1 = np.searchsorted(d, [start - pad_m, end + pad_m])
+        count = int(cum_count[i1] - cum_count[i0])
+        if count * dx < LEVEL_MIN_SUPPORT_M:
+            continue
+        power = (cum_power[i1] - cum_power[i0]) / count / amplitude_gain**2
+        out[k] = gain * np.sqrt(power * level_per_power)
+    return out
+
+
+def _band_share(sos: np.ndarray, dx: float, lo: float, hi: float) -> float:
+    """``int |B(n)|^4 (n0 / n)^2 dn`` (m^-1 per unit level): the part of a w = 2 road's
+    variance that the zero-phase band-pass ``sos`` keeps."""
+    from scipy.signal import sosfreqz
+
+    n = np.geomspace(0.05 / hi, min(20.0 / lo, 0.5 / dx), 20_000)
+    _, h = sosfreqz(sos, worN=n, fs=1.0 / dx)
+    return float(np.trapezoid(np.abs(h) ** 4 * (ISO8608_N0 / n) ** 2, n))
 
 
 def _check_spacing(dx_m: float) -> float:

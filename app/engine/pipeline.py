@@ -32,7 +32,7 @@ from app.engine.deecho import EchoEstimate, deecho, estimate_echo
 from app.engine.denoise import denoise, noise_sigma
 from app.engine.detect import DetectionSettings, find_anomalies
 from app.engine.integrate import drift_cutoff_hz
-from app.engine.iri import iri_segments
+from app.engine.iri import iri_segments, level_iri
 from app.engine.odometry import (
     STANDING_SPEED_MPS,
     Odometry,
@@ -92,6 +92,22 @@ class EngineConfig:
     #: Length of the roughness stretches (m); 100 m is the usual reporting
     #: interval of road agencies (ASTM E1926, section 8).
     roughness_segment_m: float = 100.0
+    #: Wavelengths (m) in which the road's ISO 8608 level is measured for the IRI:
+    #: the band where the profile's amplitude stays closest to the road's across the
+    #: simulated mounts and speeds (``benchmarks/roughness.py``'s survey; shorter
+    #: waves fall into the wheelbase's nulls and the wheels' hop, longer ones into the
+    #: drift filter at city speeds).
+    roughness_band_m: tuple[float, float] = (11.0, 30.0)
+    #: How far either side of a stretch (m) its level is measured: 500 m of road in
+    #: all, some 60 degrees of freedom in the band (about 9 % of sampling error in the
+    #: IRI; 300 m gave 12 to 16 % on true ISO 8608 roads): a change of roughness shows
+    #: over some 500 m, a short rough block between smooth ones is averaged with them.
+    roughness_pad_m: float = 200.0
+    #: The profile's amplitude over the road's in that band: the median over 80
+    #: simulated trips (ISO 8608 classes A to D, 8 to 20 m/s, five mounts) on seeds
+    #: apart from the benchmark's (``python benchmarks/roughness.py --survey``: 0.92,
+    #: p10 0.75, p90 1.18; a phone on a compliant holder 0.77, in a pocket 1.16).
+    roughness_band_gain: float = 0.92
     orientation: OrientationSettings = field(default_factory=OrientationSettings)
     odometry: OdometrySettings = field(default_factory=OdometrySettings)
     vehicle: VehicleSettings = field(default_factory=VehicleSettings)
@@ -250,15 +266,18 @@ def deechoed(road: RoadProfile, cfg: EngineConfig, wheelbase_m: float | None) ->
     return Deechoed(elevation, echo, echo.front_offset_m if found else 0.0)
 
 
-def roughness(profile: Profile, usable: np.ndarray, segment_m: float) -> tuple[
+def roughness(profile: Profile, usable: np.ndarray, cfg: EngineConfig) -> tuple[
         RoughnessSegment, ...]:
-    """Step 7: IRI of every stretch of ``segment_m`` over its usable profile.
+    """Step 7: the IRI of every stretch of ``cfg.roughness_segment_m`` of usable profile.
 
-    The golden car runs only over usable profile (ASTM E1926 over each run of
-    it); a stretch's IRI is the length-weighted mean of its pieces and its
-    ``coverage`` the share of the stretch they cover. A stretch with no usable
-    piece gives nothing: it is never a smooth road.
+    The IRI is estimated from the road's level in the band the phone resolves
+    (:func:`app.engine.iri.level_iri`); ASTM E1926 over the profile as it is (run
+    only over usable profile, the length-weighted mean of a stretch's pieces) is
+    kept beside it. ``coverage`` is the share of the stretch the pieces cover. A
+    stretch with no usable piece, or too little band-passed profile around it for a
+    level, gives nothing: it is never a smooth road.
     """
+    segment_m = cfg.roughness_segment_m
     s = profile.distance_m
     masked = np.where(usable, profile.elevation_m, np.nan)
     pieces = iri_segments(s, masked, segment_m)
@@ -266,18 +285,24 @@ def roughness(profile: Profile, usable: np.ndarray, segment_m: float) -> tuple[
     for a, b, value in pieces:
         k = int(np.floor((a - s[0]) / segment_m + 1e-9))
         by_stretch.setdefault(k, []).append((a, b, value))
+    keys = sorted(by_stretch)
+    bounds = [(float(s[0] + k * segment_m), float(min(s[0] + (k + 1) * segment_m, s[-1])))
+              for k in keys]
+    levels = level_iri(s, masked, bounds, band_m=cfg.roughness_band_m,
+                       pad_m=cfg.roughness_pad_m, amplitude_gain=cfg.roughness_band_gain)
     out = []
-    for k in sorted(by_stretch):
+    for k, (start, end), level in zip(keys, bounds, levels, strict=True):
+        if not np.isfinite(level):
+            continue
         ps = by_stretch[k]
         lengths = np.array([b - a for a, b, _ in ps])
         values = np.array([v for _, _, v in ps])
-        start = float(s[0] + k * segment_m)
-        end = float(min(s[0] + (k + 1) * segment_m, s[-1]))
         mid = 0.5 * (start + end)
         out.append(RoughnessSegment(
-            start, end, float(np.sum(lengths * values) / np.sum(lengths)),
+            start, end, float(level),
             float(np.interp(mid, s, profile.lat)), float(np.interp(mid, s, profile.lon)),
             coverage=float(min(1.0, np.sum(lengths) / max(end - start, 1e-9))),
+            profile_iri_m_per_km=float(np.sum(lengths * values) / np.sum(lengths)),
         ))
     return tuple(out)
 
@@ -374,7 +399,7 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
     )
 
     # 7. roughness
-    rough = roughness(profile, road.usable, cfg.roughness_segment_m)
+    rough = roughness(profile, road.usable, cfg)
 
     diagnostics = Diagnostics(
         stabilization=car.diagram,

@@ -101,10 +101,14 @@ class Anomaly:
 
 @dataclass(frozen=True)
 class RoughnessSegment:
-    """IRI of the estimated profile over one stretch (ASTM E1926).
+    """The roughness of one stretch of road.
 
-    ``coverage`` is the share (0..1) of the stretch whose profile could be
-    trusted and over which the IRI was computed.
+    ``iri_m_per_km`` is the IRI estimated from the road's ISO 8608 level in the band
+    of wavelengths the phone resolves (:func:`app.engine.iri.level_iri`);
+    ``profile_iri_m_per_km`` is ASTM E1926 run over the estimated profile as it is,
+    kept for comparison (it holds the wheelbase's nulls and the wheels' hop of the
+    car that drove). ``coverage`` is the share (0..1) of the stretch whose profile
+    could be trusted.
     """
 
     start_m: float
@@ -113,6 +117,7 @@ class RoughnessSegment:
     lat: float
     lon: float
     coverage: float = 1.0
+    profile_iri_m_per_km: float = float("nan")
 
 
 @dataclass(frozen=True)

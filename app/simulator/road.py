@@ -46,14 +46,16 @@ METAL_BUMP_SHAPES = ("round", "sinusoidal", "parabolic")
 HUMP_SHAPES = ("parabolic", "round")
 
 
-def iso8608_psd(n: np.ndarray, road_class: RoadClass) -> np.ndarray:
-    """ISO 8608 displacement PSD ``Gd(n) = Gd(n0) (n / n0)^-2`` at the class centre.
+def iso8608_psd(n: np.ndarray, road_class: RoadClass, waviness: float = 2.0) -> np.ndarray:
+    """ISO 8608 displacement PSD ``Gd(n) = Gd(n0) (n / n0)^-w`` at the class centre.
 
     Parameters
     ----------
     n : array
         Spatial frequencies, cycles/m (positive).
     road_class : {"A", "B", "C", "D"}
+    waviness : float
+        ``w``: 2 in ISO 8608.
 
     Returns
     -------
@@ -62,7 +64,14 @@ def iso8608_psd(n: np.ndarray, road_class: RoadClass) -> np.ndarray:
     """
     gd0 = _gd0(road_class)
     n = np.asarray(n, dtype=float)
-    return gd0 * (n / ISO8608_N0) ** -2.0
+    return gd0 * (n / ISO8608_N0) ** -_check_waviness(waviness)
+
+
+def _check_waviness(waviness: float) -> float:
+    w = float(waviness)
+    if not 1.0 <= w <= 4.0:
+        raise ValueError(f"waviness must be between 1 and 4 (ISO 8608 takes 2), not {waviness}.")
+    return w
 
 
 def _gd0(road_class: str) -> float:
@@ -81,6 +90,7 @@ def iso8608_profile(
     rng: np.random.Generator,
     n_min: float = 0.01,
     n_max: float = 10.0,
+    waviness: float = 2.0,
 ) -> np.ndarray:
     """A random road profile of an ISO 8608 class, by a sum of cosines.
 
@@ -103,6 +113,9 @@ def iso8608_profile(
     n_min, n_max : float
         Band of spatial frequencies, cycles/m; ``n_max`` is clipped below the
         Nyquist frequency ``1 / (2 dx_m)``.
+    waviness : float
+        ISO 8608's ``w`` (2, the standard's, by default): ``Gd(n) = Gd(n0) (n / n0)^-w``,
+        the same level at ``n0`` with more (w < 2) or less (w > 2) short-wave roughness.
 
     Returns
     -------
@@ -121,6 +134,7 @@ def iso8608_profile(
     if not 0 < n_min < n_max:
         raise ValueError("The band must satisfy 0 < n_min < n_max.")
     gd0 = _gd0(road_class)
+    w = _check_waviness(waviness)
     n_samples = int(round(length_m / dx_m)) + 1
     n_fft = max(n_samples, int(np.ceil(4.0 / (n_min * dx_m))))
     n_fft += n_fft % 2
@@ -130,7 +144,7 @@ def iso8608_profile(
     nyquist = 0.5 / dx_m
     band = (n >= n_min) & (n <= min(n_max, nyquist)) & (k > 0) & (k < n_fft // 2)
     amplitude = np.zeros(n.size)
-    amplitude[band] = np.sqrt(2.0 * gd0 * (n[band] / ISO8608_N0) ** -2.0 * dn)
+    amplitude[band] = np.sqrt(2.0 * gd0 * (n[band] / ISO8608_N0) ** -w * dn)
     phase = rng.uniform(0.0, 2.0 * np.pi, n.size)
     # irfft(X)[j] = (1/N) (X_0 + 2 Re sum_k X_k e^{2 pi i k j / N}) for 0 < k < N/2.
     spectrum = 0.5 * n_fft * amplitude * np.exp(1j * phase)
@@ -395,6 +409,7 @@ def make_road(
     joint_depth_m: tuple[float, float] = (0.015, 0.03),
     joint_length_m: tuple[float, float] = (0.03, 0.08),
     route_style: str = "gentle",
+    waviness: float = 2.0,
 ) -> Road:
     """A road with ISO 8608 roughness and randomly placed bumps and potholes.
 
@@ -435,6 +450,8 @@ def make_road(
         Uniform ranges for the kinds above.
     route_style : {"gentle", "city"}
         The course (see :func:`make_route`).
+    waviness : float
+        ISO 8608's ``w`` of the roughness (see :func:`iso8608_profile`).
 
     Returns
     -------
@@ -451,7 +468,7 @@ def make_road(
     rng_rough = np.random.default_rng([seed, 1])
     rng_feat = np.random.default_rng([seed, 2])
     rng_route = np.random.default_rng([seed, 3])
-    background = iso8608_profile(length_m, dx_m, road_class, rng_rough)
+    background = iso8608_profile(length_m, dx_m, road_class, rng_rough, waviness=waviness)
     distance = np.arange(background.size) * dx_m
 
     types = np.array(["speed_bump"] * n_bumps + ["pothole"] * n_potholes)

@@ -92,13 +92,20 @@ class TripAnomaly(BaseModel):
 class TripRoughness(BaseModel):
     start_m: float = Field(description="Where the stretch starts along the trip (m)")
     end_m: float = Field(description="Where it ends (m)")
-    iri_m_per_km: float | None = Field(description="International Roughness Index of the "
-                                       "stretch (m/km, ASTM E1926)")
+    iri_m_per_km: float | None = Field(description=(
+        "International Roughness Index of the stretch (m/km), estimated from the road's "
+        "ISO 8608 level in the wavelengths a phone resolves (11 to 30 m) and the golden "
+        "car's response to a road of that level (ASTM E1926's quarter car)"))
     lat: float | None
     lon: float | None
     coverage: float | None = Field(
         default=None, description="Share (0..1) of the stretch whose profile was trusted and "
         "over which the IRI was computed; null for trips processed before it was recorded")
+    profile_iri_m_per_km: float | None = Field(
+        default=None, description=(
+            "ASTM E1926 run over the estimated profile as it is (m/km), for comparison: it "
+            "holds the wheelbase's nulls and the wheels' hop of the car that drove; null "
+            "for trips processed before it was recorded"))
 
 
 class TripCut(BaseModel):

@@ -9,7 +9,9 @@ from app.engine.iri import (
     golden_car_matrices,
     golden_car_response,
     iri,
+    iri_per_root_level,
     iri_segments,
+    level_iri,
     rectified_slope,
 )
 
@@ -142,6 +144,53 @@ def test_iso8608_class_b_road_has_the_expected_iri():
     dx = 0.1
     road = _iso8608_road(64e-6, 2000.0, dx, rng)
     np.testing.assert_allclose(iri(road, dx), 0.543 * np.sqrt(64.0), rtol=0.04)
+
+
+def test_level_gain_is_the_iso8608_constant():
+    # iri_per_root_level integrates the same response; per sqrt(1e-6 m^3) it is 0.543.
+    np.testing.assert_allclose(iri_per_root_level() * 1e-3, 0.543, rtol=2e-3)
+    # less short-wave roughness (w = 2.5) gives a smoother road for the same level
+    assert iri_per_root_level(2.5) < 0.8 * iri_per_root_level(2.0)
+
+
+@pytest.mark.parametrize("gd_n0", [16e-6, 256e-6])
+def test_level_iri_of_a_true_iso8608_road_matches_astm_on_it(gd_n0):
+    rng = np.random.default_rng(int(gd_n0 * 1e6))
+    dx = 0.05
+    d = np.arange(0.0, 1200.0, dx)
+    road = _iso8608_road(gd_n0, d.size * dx, dx, rng)[: d.size]
+    stretches = [(s, s + 100.0) for s in np.arange(200.0, 900.0, 100.0)]
+    # over the whole road, the level's IRI is ASTM E1926's
+    whole = level_iri(d, road, [(600.0, 600.0)], pad_m=600.0)[0]
+    np.testing.assert_allclose(whole, iri(road, dx), rtol=0.05)
+    # stretch by stretch, the level is measured over 500 m of one band, some 60 degrees
+    # of freedom: about 9 % of sampling error, and the stretch's own ASTM IRI strays
+    # some 6 % from the road's expectation
+    astm = np.array([iri(road[(d >= a) & (d < b)], dx) for a, b in stretches])
+    level = level_iri(d, road, stretches)
+    errors = np.abs(level - astm) / astm
+    assert np.median(errors) < 0.15
+    assert np.max(errors) < 0.4
+    # a profile that keeps 87 % of the road's amplitude, told so, reads the same
+    np.testing.assert_allclose(level_iri(d, 0.87 * road, stretches, amplitude_gain=0.87),
+                               level, rtol=1e-9)
+
+
+def test_level_iri_needs_enough_band_passed_profile():
+    dx = 0.05
+    d = np.arange(0.0, 1000.0, dx)
+    z = 0.01 * np.sin(2 * np.pi * d / 20.0)
+    z[(d > 100.0) & (d < 900.0)] = np.nan
+    # 200 m either side of (450, 550) there is nothing; (0, 100) has a 100 m run
+    out = level_iri(d, z, [(0.0, 100.0), (450.0, 550.0)])
+    assert np.isfinite(out[0])
+    assert np.isnan(out[1])
+    short = np.where(d < 50.0, z, np.nan)  # a 50 m run: under twice the band's 30 m
+    assert np.isnan(level_iri(d, short, [(0.0, 50.0)])[0])
+    with pytest.raises(ValueError, match="band_m"):
+        level_iri(d, z, [(0.0, 100.0)], band_m=(30.0, 11.0))
+    with pytest.raises(ValueError, match="amplitude_gain"):
+        level_iri(d, z, [(0.0, 100.0)], amplitude_gain=0.0)
 
 
 def test_segments_cover_the_profile_and_average_to_the_whole():
