@@ -1,4 +1,4 @@
-"""The ``pavetrace`` command: serve, worker, migrate, agency-key, process, simulate."""
+"""The ``pavetrace`` command: serve, worker, migrate, agency-key, process, simulate, fleet."""
 
 from __future__ import annotations
 
@@ -113,6 +113,25 @@ def _simulate(args: argparse.Namespace) -> int:
         return 2
     print(f"wrote {out} ({trip.recording.duration_s:.0f} s) and its ground truth {truth_path}")
     return 0
+
+
+def _fleet(args: argparse.Namespace) -> int:
+    import httpx
+
+    from app.fleet.phone import PhoneError
+    from app.fleet.run import run_fleet
+
+    if args.phones < 1 or args.trips < 1:
+        print("pavetrace fleet: --phones and --trips must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        with httpx.Client(base_url=args.server, timeout=60.0) as client:
+            report = run_fleet(client, phones=args.phones, trips=args.trips, seed=args.seed,
+                               say=lambda line: print(line, flush=True))
+    except (PhoneError, httpx.HTTPError, ValueError) as exc:
+        print(f"pavetrace fleet: {exc}", file=sys.stderr)
+        return 2
+    return 0 if report.done else 1
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -242,6 +261,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=6.0, help="cruise speed (m/s)")
     p.add_argument("--noise", type=float, default=0.05, help="accelerometer noise (m/s^2)")
     p.set_defaults(func=_simulate)
+
+    p = sub.add_parser("fleet", help="simulated phones drive a simulated town and upload "
+                       "their trips (fills an empty map)",
+                       description="Simulated phones, each registered as a device and riding "
+                       "its own car, drive the streets of a simulated town with known bumps, "
+                       "potholes and rough stretches, and upload their trips to the service.")
+    p.add_argument("--server", default="http://127.0.0.1:8000", help="the service's URL")
+    p.add_argument("--phones", type=int, default=20)
+    p.add_argument("--trips", type=int, default=3, help="trips each phone drives")
+    p.add_argument("--seed", type=int, default=1, help="the town and its drivers")
+    p.set_defaults(func=_fleet)
     return parser
 
 

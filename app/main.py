@@ -29,6 +29,7 @@ from app.importers.native import NativeTrip
 from app.run import job_runners, migrate
 from app.trips.endpoints import router as trips_router
 from app.vehicles.endpoints import router as vehicles_router
+from app.web.endpoints import install_map
 
 log = logging.getLogger(__name__)
 
@@ -124,6 +125,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(trips_router)
     app.include_router(vehicles_router)
     app.include_router(anomalies_router)
+    install_map(app)
     install_docs(app)
 
     def openapi() -> dict:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import io
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -96,3 +98,36 @@ def plot_trip(result: TripResult, path: str, *, title: str | None = None) -> Non
     ax_stab.set_title("SSI-Cov stabilization diagram")
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+#: Size of the map's picture of one anomaly (inches at PROFILE_PICTURE_DPI): 420 x 230 pixels,
+#: what fits a map popup on a phone.
+PROFILE_PICTURE_SIZE_IN = (4.2, 2.3)
+PROFILE_PICTURE_DPI = 100
+
+
+def plot_profile_across(offset_m: np.ndarray, elevation_m: np.ndarray, *, kind: str,
+                        height_m: float, length_m: float, caption: str) -> bytes:
+    """A small PNG of the road profile across one anomaly: ``offset_m`` is the distance from
+    its centre along the trip, ``elevation_m`` the profile there; the anomaly's extent
+    (``length_m`` about 0) is shaded in its type's colour and labelled with its height."""
+    colour = BUMP_COLOUR if kind == "speed_bump" else POTHOLE_COLOUR
+    fig, ax = plt.subplots(figsize=PROFILE_PICTURE_SIZE_IN, constrained_layout=True)
+    finite = np.isfinite(elevation_m)
+    base = np.nanmedian(elevation_m) if finite.any() else 0.0
+    ax.plot(offset_m, 100 * (elevation_m - base), color="k", lw=1.0)
+    ax.axvspan(-length_m / 2, length_m / 2, color=colour, alpha=0.3, lw=0,
+               label=f"{kind.replace('_', ' ')}: {100 * height_m:+.1f} cm, "
+                     f"{100 * length_m:.0f} cm long")
+    ax.axhline(0, color="0.7", lw=0.6)
+    ax.set_xlabel("distance from its centre (m)", fontsize=8)
+    ax.set_ylabel("elevation (cm)", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=7, frameon=False)
+    ax.margins(y=0.35)
+    ax.set_title(caption, fontsize=8)
+    out = io.BytesIO()
+    fig.savefig(out, format="png", dpi=PROFILE_PICTURE_DPI)
+    plt.close(fig)
+    return out.getvalue()

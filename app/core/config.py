@@ -123,6 +123,24 @@ class Settings(BaseSettings):
     #: comma-separated list such as ``https://roads.example.gov``. Empty: no CORS headers.
     #: The device routes never answer CORS.
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=lambda: ["*"])
+    #: The background tiles of the map page (``GET /``): an XYZ tile URL as Leaflet takes it
+    #: ({z}, {x}, {y}; {s} for subdomains). The default is OpenStreetMap's standard tiles,
+    #: whose tile usage policy (operations.osmfoundation.org/policies/tiles) asks for the
+    #: attribution below. Empty: no background tiles. The browser fetches them, never the
+    #: service; where they cannot be reached (a closed network) the map keeps a plain
+    #: background and everything else works.
+    map_tile_url: str = Field(default="https://tile.openstreetmap.org/{z}/{x}/{y}.png",
+                              max_length=500)
+    #: The attribution shown with those tiles (HTML, as Leaflet shows it).
+    map_tile_attribution: str = Field(
+        default='&copy; <a href="https://www.openstreetmap.org/copyright">OpenStreetMap</a> '
+        "contributors", max_length=500)
+    #: Where the map page opens, until the reader moves it (WGS 84 degrees and a zoom level
+    #: of 0 to 19). The default is the middle of the simulated town that ``pavetrace fleet``
+    #: drives over (the simulator's origin, app/simulator/road.py).
+    map_center_lat: float = Field(default=37.2290, ge=-85, le=85)
+    map_center_lon: float = Field(default=-80.4139, ge=-180, le=180)
+    map_zoom: int = Field(default=15, ge=0, le=19)
 
     @property
     def is_sqlite(self) -> bool:

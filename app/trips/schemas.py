@@ -6,6 +6,7 @@ import zlib
 from datetime import datetime
 from typing import Literal
 
+import numpy as np
 from pydantic import AliasChoices, BaseModel, Field
 
 from app.engine.results import TripResult
@@ -258,3 +259,10 @@ def profile_blob(result: TripResult) -> bytes:
     write("}")
     out.append(z.flush())
     return b"".join(out)
+
+
+def read_profile_blob(data: bytes) -> dict[str, np.ndarray]:
+    """The stored profile (:func:`profile_blob`) back as float arrays, NaN where it held
+    null; the columns a trip processed before one was stored are left out."""
+    body = json.loads(zlib.decompress(data))
+    return {name: np.array(values, dtype=float) for name, values in body.items()}

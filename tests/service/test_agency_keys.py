@@ -19,10 +19,9 @@ from app.agencies.service import AgencyKeyError, create_key, key_for
 from app.cli import main
 from app.core.config import Settings, get_settings
 from app.devices.service import hash_token
+from app.fleet.phone import Phone
 from app.main import create_app
 from app.run import migrate
-
-from .phone import Phone
 
 ROOT = Path(__file__).resolve().parents[2]
 BOX = "151.20,-33.87,151.21,-33.86"

@@ -8,9 +8,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.core.config import Settings
+from app.fleet.phone import Phone
 from app.main import create_app
-
-from .phone import Phone
 
 SITE = "https://roads.example.gov"
 BOX = "174.76,-36.85,174.77,-36.84"

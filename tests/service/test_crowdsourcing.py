@@ -13,13 +13,12 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.anomalies.geo import distance_m
+from app.fleet.phone import Phone
 from app.main import create_app
 from app.simulator import paper_recording, paper_road
 from app.simulator.halfcar import random_car
 from app.simulator.road import feature_positions, make_road
 from app.simulator.trip import simulate_trip
-
-from .phone import Phone
 
 N_CARS, TRIPS_PER_CAR = 3, 2
 N_TRIPS = N_CARS * TRIPS_PER_CAR

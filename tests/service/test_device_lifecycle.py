@@ -22,6 +22,7 @@ from app.anomalies.models import Anomaly, Detection
 from app.core.config import Settings
 from app.devices.models import Device
 from app.engine.recording import RecordingError
+from app.fleet.phone import Phone
 from app.importers.native import from_recording
 from app.main import create_app
 from app.run import alembic_config
@@ -33,7 +34,6 @@ from app.trips.service import create_trip
 
 from .builders import anomaly, parked_recording, trip_result
 from .conftest import TEST_RATE_LIMITS, wait_until
-from .phone import Phone
 
 #: Far from the other tests' roads (Reykjavik), so that only these trips' anomalies are here;
 #: each test drives a road of its own, PLACE_STEP_DEG further north.

@@ -13,13 +13,13 @@ from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 
 from app.core.config import Settings
+from app.fleet.phone import Phone
 from app.importers.native import from_recording
 from app.main import create_app
 from app.simulator.export import phyphox_zip, sensorlogger_json, sensorlogger_zip
 from app.trips.models import Trip
 
 from .builders import parked_recording
-from .phone import Phone
 
 
 @pytest.fixture(scope="module")

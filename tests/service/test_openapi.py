@@ -33,12 +33,12 @@ from app.agencies.models import AgencyKey
 from app.agencies.service import create_key
 from app.anomalies.models import Anomaly
 from app.core.config import Settings
+from app.fleet.phone import Phone
 from app.importers.native import from_recording
 from app.main import create_app
 from app.simulator import paper_recording, paper_road
 
 from .builders import parked_recording
-from .phone import Phone
 
 #: What the answers are checked for: a status the route documents, its media type, its
 #: headers (Location, Retry-After, WWW-Authenticate where documented), its body's schema.

@@ -27,6 +27,7 @@ from app.anomalies.service import (
 )
 from app.core.config import Settings
 from app.core.errors import NotFound
+from app.fleet.phone import Phone
 from app.main import create_app
 from app.simulator.halfcar import random_car
 from app.simulator.road import make_road
@@ -34,7 +35,6 @@ from app.simulator.trip import simulate_trip
 from app.trips.models import Trip
 
 from .builders import ORIGIN, anomaly, north, trip_result
-from .phone import Phone
 
 START = datetime(2026, 1, 1, tzinfo=UTC)
 _TRIP_NUMBERS = itertools.count(1)

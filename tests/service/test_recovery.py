@@ -38,6 +38,7 @@ from sqlalchemy.orm import sessionmaker
 from app.anomalies.models import Anomaly, Detection
 from app.core.config import Settings
 from app.devices.service import create_device
+from app.fleet.phone import Phone
 from app.importers.native import from_recording
 from app.main import create_app
 from app.run import migrate
@@ -50,7 +51,6 @@ from app.trips.service import create_trip
 
 from .builders import parked_recording
 from .conftest import wait_until
-from .phone import Phone
 
 ROOT = Path(__file__).resolve().parents[2]
 #: The issue's bound: a trip whose worker was killed is done again within this (s).

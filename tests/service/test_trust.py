@@ -29,6 +29,7 @@ from app.anomalies.schemas import feature
 from app.core.config import Settings
 from app.core.errors import ServiceUnavailable
 from app.core.runtime import DecodeSlots
+from app.fleet.phone import Phone
 from app.importers.native import from_recording
 from app.main import create_app
 from app.simulator.export import sensorlogger_zip
@@ -37,7 +38,6 @@ from app.trips.models import Trip, TripUpload
 
 from .builders import parked_recording
 from .conftest import wait_until
-from .phone import Phone
 
 #: Far from the other tests' roads (45 N, 7 E), so that their anomalies never show here.
 ROME = (41.9, 12.5)

@@ -1,0 +1,178 @@
+// The map page: the anomalies and the roughness of the area in view, loaded as the map moves.
+"use strict";
+
+(function () {
+  const config = JSON.parse(document.body.dataset.config);
+  // Most features of one layer loaded for one view (pages of PAGE_SIZE): beyond it the count
+  // says that not all are shown.
+  const PAGE_SIZE = 500;
+  const MAX_FEATURES = 5000;
+  // IRI classes (m/km) coloured smooth to rough, after the IRI scale of Sayers, Gillespie and
+  // Paterson (1986, World Bank Technical Paper 46): new pavements below 2, older ones 2 to 4,
+  // worn 4 to 6, damaged 6 to 8, rough above.
+  const IRI_CLASSES = [
+    [2, "#1a9850", "below 2"], [4, "#91cf60", "2 to 4"], [6, "#fee08b", "4 to 6"],
+    [8, "#fc8d59", "6 to 8"], [Infinity, "#d73027", "above 8"],
+  ];
+  const COLOURS = { speed_bump: "#d62728", pothole: "#1f77b4" };
+  const NAMES = { speed_bump: "speed bump", pothole: "pothole" };
+
+  const map = L.map("map", { center: config.center, zoom: config.zoom });
+  if (config.tileUrl) {
+    // a tile that cannot be fetched stays hidden: the plain background shows through
+    L.tileLayer(config.tileUrl, { attribution: config.tileAttribution, maxZoom: 19 })
+      .addTo(map);
+  }
+  L.control.scale({ imperial: false }).addTo(map);
+  const roughness = L.layerGroup().addTo(map);
+  const anomalies = L.layerGroup().addTo(map);
+  const state = { roughnessServed: true, controller: null };
+
+  function box(html, position, className) {
+    const control = L.control({ position });
+    control.onAdd = () => L.DomUtil.create("div", `pt-box ${className}`);
+    control.addTo(map);
+    control.getContainer().innerHTML = html;
+    return control.getContainer();
+  }
+  const count = box("loading...", "topright", "pt-count");
+  const legend = box("", "bottomright", "pt-legend");
+
+  function drawLegend() {
+    const symbol = (type) => `<div><span class="pt-symbol pt-${type}"></span>${NAMES[type]}s</div>`;
+    let html = "<h4>Anomalies</h4>" + symbol("speed_bump") + symbol("pothole") +
+      "<div>size: height (or jolt felt)</div>";
+    if (state.roughnessServed) {
+      html += "<h4>Roughness, IRI (m/km)</h4>" + IRI_CLASSES.map(([, colour, label]) =>
+        `<div><span class="pt-ramp" style="background:${colour}"></span>${label}</div>`).join("");
+    }
+    legend.innerHTML = html;
+  }
+
+  const escape = (text) => String(text).replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
+
+  function table(props) {
+    const rows = Object.entries(props).filter(([, v]) => v !== null && typeof v !== "object")
+      .map(([k, v]) => `<tr><td>${escape(k)}</td><td>${escape(v)}</td></tr>`);
+    return `<table class="pt-props">${rows.join("")}</table>`;
+  }
+
+  function anomalyPopup(feature) {
+    const p = feature.properties;
+    const img = `<img class="pt-profile" alt="profile of the road across it"
+      src="v1/anomalies/${encodeURIComponent(feature.id)}/profile.png">`;
+    return `<h4>${NAMES[p.type] || escape(p.type)} ${escape(feature.id)}</h4>${table(p)}${img}`;
+  }
+
+  // [lat, lng] of a Point, or of the middle of a LineString (an anomaly from start to end)
+  function centre(geometry) {
+    const c = geometry.type === "Point" ? geometry.coordinates
+      : geometry.coordinates[Math.floor(geometry.coordinates.length / 2)];
+    if (geometry.type === "LineString" && geometry.coordinates.length % 2 === 0) {
+      const a = geometry.coordinates[geometry.coordinates.length / 2 - 1];
+      return [(a[1] + c[1]) / 2, (a[0] + c[0]) / 2];
+    }
+    return [c[1], c[0]];
+  }
+
+  function symbolSize(p) {
+    const cm = Math.abs(p.height_m || 0) * 100;
+    const size = p.height_resolved === false && p.severity_mps2 ? 8 + 1.5 * p.severity_mps2
+      : 8 + 2 * cm;
+    return Math.round(Math.min(30, Math.max(10, size)));
+  }
+
+  function addAnomaly(feature) {
+    const p = feature.properties;
+    const popup = () => anomalyPopup(feature);
+    if (feature.geometry.type === "LineString") {
+      L.geoJSON(feature, { style: { color: COLOURS[p.type], weight: 4 } })
+        .bindPopup(popup, { maxWidth: 460 }).addTo(anomalies);
+    }
+    const size = symbolSize(p);
+    const icon = L.divIcon({ className: "", iconSize: [size, size],
+      html: `<div class="pt-symbol pt-${p.type}" style="width:${size}px;height:${size}px"
+        data-id="${escape(feature.id)}"></div>` });
+    const marker = L.marker(centre(feature.geometry), { icon, title: NAMES[p.type] });
+    marker.feature = feature;
+    marker.bindPopup(popup, { maxWidth: 460 }).addTo(anomalies);
+  }
+
+  function iriColour(iri) {
+    return IRI_CLASSES.find(([upper]) => iri < upper)[1];
+  }
+
+  function addStretch(feature) {
+    const p = feature.properties;
+    L.geoJSON(feature, { style: { color: iriColour(p.iri_m_per_km), weight: 6, opacity: 0.85 } })
+      .bindPopup(`<h4>IRI ${escape(p.iri_m_per_km)} m/km</h4>${table(p)}`).addTo(roughness);
+  }
+
+  // Every page of a layer's features in the box, following the next links; null when the
+  // route is not served (404), {error} with the service's sentence for another refusal.
+  async function fetchAll(path, bbox, signal) {
+    let url = new URL(`${path}?bbox=${bbox}&limit=${PAGE_SIZE}`, document.baseURI);
+    const features = [];
+    let matched = 0;
+    while (url && features.length < MAX_FEATURES) {
+      const r = await fetch(url, { signal, headers: { Accept: "application/geo+json" } });
+      if (r.status === 404) return null;
+      const body = await r.json();
+      if (!r.ok) return { error: body.detail || `${path} answered ${r.status}` };
+      features.push(...body.features);
+      matched = body.numberMatched;
+      const next = (body.links || []).find((l) => l.rel === "next");
+      url = next ? new URL(next.href, document.baseURI) : null;
+    }
+    return { features, matched };
+  }
+
+  async function load() {
+    if (state.controller) state.controller.abort();
+    const controller = (state.controller = new AbortController());
+    document.body.dataset.state = "loading";
+    const b = map.getBounds();
+    const bbox = [b.getWest(), b.getSouth(), b.getEast(), b.getNorth()]
+      .map((x) => x.toFixed(6)).join(",");
+    try {
+      const [found, stretches] = await Promise.all([
+        fetchAll("v1/anomalies", bbox, controller.signal),
+        state.roughnessServed ? fetchAll("v1/roughness", bbox, controller.signal) : null,
+      ]);
+      anomalies.clearLayers();
+      roughness.clearLayers();
+      if (stretches === null && state.roughnessServed) {
+        state.roughnessServed = false; // this service has no roughness layer
+        drawLegend();
+      }
+      const problem = (found && found.error) || (stretches && stretches.error);
+      (found && found.features || []).forEach(addAnomaly);
+      (stretches && stretches.features || []).forEach(addStretch);
+      showCount(found, stretches, problem);
+      document.body.dataset.state = "ready";
+    } catch (err) {
+      if (err.name === "AbortError") return;
+      count.textContent = "The service cannot be reached.";
+      count.classList.add("pt-warn");
+      document.body.dataset.state = "failed";
+    }
+  }
+
+  function showCount(found, stretches, problem) {
+    const part = (result, noun) => {
+      if (!result || !result.features) return "";
+      const n = result.features.length;
+      return `${n}${n < result.matched ? ` of ${result.matched}` : ""} ${noun}`;
+    };
+    const parts = [part(found, "anomalies"), part(stretches, "stretches of road")];
+    count.textContent = problem || `${parts.filter(Boolean).join(", ")} shown`;
+    count.classList.toggle("pt-warn", Boolean(problem));
+  }
+
+  let timer = null;
+  map.on("moveend", () => { clearTimeout(timer); timer = setTimeout(load, 150); });
+  drawLegend();
+  load();
+  // for people and tests at the browser's console
+  window.pavetrace = { map, anomalies, roughness, reload: load };
+})();
