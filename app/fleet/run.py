@@ -1,8 +1,8 @@
 """``pavetrace fleet``: simulated phones drive a simulated town and upload their trips.
 
 Each phone registers as a device and rides one car (:func:`app.simulator.town.phone_car`);
-its trips take the town's streets in turn, phone after phone, so that every street is
-driven by several devices and its anomalies are published (seen by at least
+phone i's trip j drives street (i + j) modulo their number, so that every street is driven
+by several devices and its anomalies are published (seen by at least
 PAVETRACE_PUBLISH_MIN_DEVICES devices). The trips are simulated and uploaded one after the
 other while the service processes them; then the fleet waits until all are processed.
 """
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import httpx
 
 from app.fleet.phone import Phone, PhoneError
-from app.simulator.town import drive, phone_car, town
+from app.simulator.town import Street, drive, phone_car, town
 
 #: How long the fleet waits for the service to answer its health check (s): long enough for
 #: ``pavetrace serve`` started at the same moment to migrate its database and start.
@@ -27,13 +27,16 @@ PROCESSING_WAIT_S = 600.0
 FIRST_TRIP_UNIX_S = 1_767_600_000.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FleetReport:
     trips: int
     done: int
     failed: int
     anomalies_published: int
     seconds: float
+    #: the town's streets (their roads hold the true features) and their bounding box
+    streets: tuple[Street, ...]
+    bbox: str
 
 
 def _wait_for_service(client: httpx.Client, say: Callable[[str], None]) -> None:
@@ -91,7 +94,7 @@ def run_fleet(client: httpx.Client, *, phones: int, trips: int, seed: int = 1,
     n = 0
     for j in range(trips):
         for i, phone in enumerate(fleet):
-            street = streets_[(j * len(fleet) + i) % len(streets_)]
+            street = streets_[(i + j) % len(streets_)]
             trip = drive(street, phone_car(seed, i), seed=seed * 100_000 + n,
                          start_unix_s=FIRST_TRIP_UNIX_S + 60.0 * n)
             r = phone.upload(trip.recording, f"fleet-{seed}-{i}-{j}", vehicle_id=f"car-{i}")
@@ -113,10 +116,12 @@ def run_fleet(client: httpx.Client, *, phones: int, trips: int, seed: int = 1,
             say(f"  trip {trip_id} failed: {body.get('error')}")
         if k % 10 == 0 or k == len(pending):
             say(f"processed {k}/{len(pending)}")
-    r = client.get("/v1/anomalies", params={"bbox": town_bbox(streets_), "limit": 1})
+    bbox = town_bbox(streets_)
+    r = client.get("/v1/anomalies", params={"bbox": bbox, "limit": 1})
     published = r.json().get("numberMatched", 0) if r.status_code == 200 else 0
     report = FleetReport(trips=len(pending), done=done, failed=failed,
-                         anomalies_published=published, seconds=time.monotonic() - started)
+                         anomalies_published=published, seconds=time.monotonic() - started,
+                         streets=tuple(streets_), bbox=bbox)
     say(f"{done} trips processed ({failed} failed) in {report.seconds:.0f} s; "
         f"{published} anomalies published; the map: {client.base_url}")
     return report

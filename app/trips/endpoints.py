@@ -11,6 +11,7 @@ from app.anomalies.endpoints import own_url
 from app.core.deps import RuntimeDep, SessionDep, SettingsDep
 from app.core.errors import RETRY_AFTER, UNAUTHORIZED, error_response
 from app.core.ratelimit import UPLOADS_LIMITED, RateLimitsDep, count_upload
+from app.core.responses import PNG_ANSWER, PNGResponse
 from app.devices.deps import CurrentDevice, RateLimitedDevice
 from app.trips import service, transport
 from app.trips.schemas import ProfileOut, TripAccepted, TripOut, TripPage
@@ -133,6 +134,19 @@ def read_trip(session: SessionDep, device: CurrentDevice, trip_id: TripId) -> Tr
 def read_profile(session: SessionDep, device: CurrentDevice, trip_id: TripId) -> ProfileOut:
     """The trip's estimated road profile on its distance grid."""
     return service.read_profile(session=session, device=device, trip_id=trip_id)
+
+
+@router.get("/{trip_id}/profile.png", response_class=PNGResponse,
+            responses={200: {"description": "The trip's figure (PNG)", **PNG_ANSWER},
+                       **UNAUTHORIZED, **_NOT_YOURS, **_BAD_TRIP_ID,
+                       409: error_response("The trip is not done (queued, processing or "
+                                           "failed), so it has no figure")})
+def read_profile_png(session: SessionDep, device: CurrentDevice, trip_id: TripId) -> PNGResponse:
+    """The trip's figure, as ``pavetrace process --plot`` draws it: the double integration
+    and the road profile with the anomalies marked, the IRI of each stretch, a close-up of the
+    strongest anomaly and the stabilization diagram."""
+    return PNGResponse(service.profile_png(session=session, device=device, trip_id=trip_id),
+                       headers={"Cache-Control": "private, max-age=300"})
 
 
 @router.delete("/{trip_id}", status_code=204, response_class=Response,

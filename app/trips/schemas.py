@@ -211,7 +211,9 @@ def result_json(result: TripResult, public_seqs: set[int], t0: float) -> dict:
     for i, a in enumerate(result.anomalies):
         if not all(math.isfinite(x) for x in (a.lat, a.lon, a.height_m, a.length_m)):
             continue
-        anomalies.append({**anomaly_dict(a), "public": i in public_seqs})
+        anomalies.append({**anomaly_dict(a), "public": i in public_seqs,
+                          "start_m": _num(a.start_m, 2), "end_m": _num(a.end_m, 2),
+                          "centre_m": _num(a.centre_m, 2)})
     return {
         "vehicle": {
             "natural_frequency_hz": _num(v.natural_frequency_hz, 4),
@@ -225,7 +227,24 @@ def result_json(result: TripResult, public_seqs: set[int], t0: float) -> dict:
         "roughness": [roughness_dict(r) for r in result.roughness],
         "diagnostics": diagnostics_dict(result.diagnostics, t0),
         "warnings": list(result.diagnostics.warnings),
+        "figure": figure_json(result),
     }
+
+
+def figure_json(result: TripResult) -> dict:
+    """What the trip's figure (``GET /v1/trips/{trip_id}/profile.png``) needs beyond the
+    result shown and the profile: the stabilization diagram and the frequency SMND ran at."""
+    d = result.diagnostics.stabilization
+    diagram = None
+    if d is not None:
+        diagram = {"order": [int(x) for x in d.order],
+                   "frequency_hz": [_num(x, 4) for x in d.frequency_hz],
+                   "damping_ratio": [_num(x, 4) for x in d.damping_ratio],
+                   "stable": [bool(x) for x in d.stable],
+                   "chosen_frequency_hz": _num(d.chosen_frequency_hz, 4),
+                   "chosen_damping_ratio": _num(d.chosen_damping_ratio, 4)}
+    return {"stabilization": diagram,
+            "smnd_frequency_hz": _num(result.diagnostics.smnd_frequency_hz, 4)}
 
 
 #: Values written to the profile's JSON at a time: a 3-hour trip's profile (four arrays
@@ -234,7 +253,8 @@ PROFILE_CHUNK = 65_536
 
 
 def profile_blob(result: TripResult) -> bytes:
-    """The trip's profile as stored (``ProfileOut``'s arrays): compact JSON, zlib level 6.
+    """The trip's profile as stored (``ProfileOut``'s arrays, and the double integration and
+    SMND before deechoing for the trip's figure): compact JSON, zlib level 6.
 
     Written in chunks of :data:`PROFILE_CHUNK` values into one compressor: the bytes
     are those of ``zlib.compress(json.dumps(body, separators=(",", ":")).encode(), 6)``
@@ -243,7 +263,10 @@ def profile_blob(result: TripResult) -> bytes:
     columns = (("distance_m", p.distance_m, lambda x: round(float(x), 3)),
                ("elevation_m", p.elevation_m, lambda x: _num(x, 5)),
                ("lat", p.lat, lambda x: _num(x, 8)),
-               ("lon", p.lon, lambda x: _num(x, 8)))
+               ("lon", p.lon, lambda x: _num(x, 8)),
+               # for the trip's figure: the double integration and SMND before deechoing
+               ("displacement_m", p.displacement_m, lambda x: _num(x, 5)),
+               ("smnd_m", p.smnd_m, lambda x: _num(x, 5)))
     z = zlib.compressobj(6)
     out = []
 

@@ -8,10 +8,13 @@ the processing of a trip as a job ``app/trips/jobs.py``."""
 from __future__ import annotations
 
 import gzip
+import io
 import logging
+import math
 import zlib
 from datetime import UTC, datetime
 
+import numpy as np
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -23,10 +26,12 @@ from app.core.db import as_utc
 from app.core.errors import Conflict, NotFound
 from app.core.jobs import PROCESS_TRIP, enqueue
 from app.devices.models import Device
+from app.engine.results import StabilizationDiagram
+from app.plotting import Car, Mark, Stretch, TripPicture, plot_trip
 from app.trips import repository
 from app.trips.decoding import Upload
 from app.trips.models import Trip, TripProfile, TripStatus, TripUpload
-from app.trips.schemas import ProfileOut, TripOut, TripSummary
+from app.trips.schemas import ProfileOut, TripOut, TripSummary, read_profile_blob
 from app.vehicles import service as vehicles_service
 from app.vehicles.models import Vehicle
 
@@ -176,3 +181,63 @@ def read_profile(*, session: Session, device: Device, trip_id: str) -> ProfileOu
         raise Conflict(f"The trip is {trip.status}; its profile exists once it is done.",
                        field="trip_id")
     return ProfileOut.model_validate_json(zlib.decompress(row.data))
+
+
+def _float(x) -> float:
+    return math.nan if x is None else float(x)
+
+
+def _stored_diagram(figure: dict) -> StabilizationDiagram | None:
+    d = figure.get("stabilization")
+    if not d:
+        return None
+    return StabilizationDiagram(
+        order=np.array(d["order"], dtype=int), frequency_hz=np.array(d["frequency_hz"],
+                                                                     dtype=float),
+        damping_ratio=np.array(d["damping_ratio"], dtype=float),
+        stable=np.array(d["stable"], dtype=bool),
+        chosen_frequency_hz=_float(d["chosen_frequency_hz"]),
+        chosen_damping_ratio=_float(d["chosen_damping_ratio"]))
+
+
+#: The stored vehicle source (TripOut's names) as the engine names it.
+_ENGINE_SOURCES = {"trip": "recording", "vehicle": "prior", "default": "default"}
+
+
+def stored_picture(trip: Trip, profile: dict) -> TripPicture:
+    """What ``pavetrace process --plot`` draws, from the trip's stored result and profile.
+    A trip stored before the figure's parts were kept draws without them."""
+    result = trip.result or {}
+    v = result.get("vehicle") or {}
+    figure = result.get("figure") or {}
+    marks = tuple(Mark(a["type"], _float(a["start_m"]), _float(a["end_m"]),
+                       _float(a["centre_m"]), _float(a["height_m"]), _float(a["length_m"]))
+                  for a in result.get("anomalies", []) if a.get("centre_m") is not None)
+    stretches = tuple(Stretch(_float(r["start_m"]), _float(r["end_m"]),
+                              _float(r["iri_m_per_km"]), _float(r.get("coverage", 1.0)))
+                      for r in result.get("roughness", []))
+    car = Car(frequency_used_hz=_float(v.get("natural_frequency_hz")),
+              damping_used=_float(v.get("damping_ratio")),
+              source=_ENGINE_SOURCES.get(v.get("source"), "default"),
+              identified_frequency_hz=_float(v.get("identified_frequency_hz")),
+              identified_damping=_float(v.get("identified_damping_ratio")),
+              smnd_frequency_hz=_float(figure.get("smnd_frequency_hz")))
+    return TripPicture(
+        distance_m=profile["distance_m"], elevation_m=profile["elevation_m"],
+        displacement_m=profile.get("displacement_m"), smnd_m=profile.get("smnd_m"),
+        marks=marks, stretches=stretches, stabilization=_stored_diagram(figure), car=car,
+        distance_total_m=_float(trip.distance_m))
+
+
+def profile_png(*, session: Session, device: Device, trip_id: str) -> bytes:
+    """The trip's figure as a PNG (404 for another device's trip, 409 while it is not done)."""
+    trip = get_trip(session=session, device=device, trip_id=trip_id)
+    row = session.get(TripProfile, trip.id)
+    if row is None or trip.status != TripStatus.done:
+        raise Conflict(f"The trip is {trip.status}; its figure exists once it is done.",
+                       field="trip_id")
+    picture = stored_picture(trip, read_profile_blob(row.data))
+    out = io.BytesIO()
+    plot_trip(picture, out, title=f"trip {trip.client_trip_id}: {len(picture.marks)} anomalies "
+              f"over {picture.distance_total_m:.0f} m")
+    return out.getvalue()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import html
 import json
+import math
 from importlib.resources import files
 from pathlib import Path
 from typing import Annotated
@@ -11,7 +12,7 @@ from typing import Annotated
 import xstatic.pkg.leaflet
 from fastapi import APIRouter, FastAPI
 from fastapi import Path as PathParam
-from fastapi.responses import HTMLResponse, Response
+from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 from app.agencies.deps import READER_UNAUTHORIZED, CurrentAgency, OptionalDevice
@@ -20,6 +21,8 @@ from app.anomalies.endpoints import ANONYMOUS_TOO
 from app.core.config import Settings
 from app.core.deps import SessionDep, SettingsDep
 from app.core.errors import error_response
+from app.core.responses import PNG_ANSWER, PNGResponse
+from app.plotting import IRI_CLASSES
 from app.web import service
 
 #: The page's own files (HTML, JS, CSS) and Leaflet's, as the xstatic-leaflet package ships
@@ -29,22 +32,16 @@ STATIC_URL = "/map/static"
 LEAFLET_DIR = Path(xstatic.pkg.leaflet.BASE_DIR)
 LEAFLET_URL = "/map/leaflet"
 
-PNG = "image/png"
-#: How a PNG answer is documented.
-PNG_ANSWER = {"content": {PNG: {"schema": {"type": "string", "format": "binary"}}}}
-
 router = APIRouter(tags=["map"])
-
-
-class PNGResponse(Response):
-    media_type = PNG
 
 
 def page_config(settings: Settings) -> dict:
     """What the page's script needs to know: the tiles and where the map opens."""
     return {"tileUrl": settings.map_tile_url, "tileAttribution": settings.map_tile_attribution,
             "center": [settings.map_center_lat, settings.map_center_lon],
-            "zoom": settings.map_zoom}
+            "zoom": settings.map_zoom,
+            "iriClasses": [[None if math.isinf(upper) else upper, colour, label]
+                           for upper, colour, label in IRI_CLASSES]}
 
 
 @router.get("/", response_class=HTMLResponse,

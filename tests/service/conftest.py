@@ -17,6 +17,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -260,3 +261,28 @@ def stack_client(request) -> Iterator[TestClient]:
     name = "embedded_settings" if request.param == "embedded" else "production_settings"
     with TestClient(create_app(request.getfixturevalue(name))) as c:
         yield c
+
+
+@contextmanager
+def live_server(settings: Settings) -> Iterator[str]:
+    """The whole app served by a real uvicorn server in a thread, on a free port of
+    127.0.0.1 (what a browser needs); yields its base URL."""
+    import socket
+    import threading
+
+    import uvicorn
+
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    srv = uvicorn.Server(uvicorn.Config(create_app(settings), log_level="warning"))
+    thread = threading.Thread(target=srv.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    try:
+        wait_until(lambda: srv.started or not thread.is_alive(), 60, "the server to start")
+        if not srv.started:
+            raise AssertionError("the server did not start")
+        yield f"http://127.0.0.1:{sock.getsockname()[1]}"
+    finally:
+        srv.should_exit = True
+        thread.join(60)
+        sock.close()

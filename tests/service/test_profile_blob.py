@@ -27,7 +27,9 @@ def _one_shot(result) -> bytes:
 
     body = {"distance_m": [round(float(x), 3) for x in p.distance_m],
             "elevation_m": [cell(x, 5) for x in p.elevation_m],
-            "lat": [cell(x, 8) for x in p.lat], "lon": [cell(x, 8) for x in p.lon]}
+            "lat": [cell(x, 8) for x in p.lat], "lon": [cell(x, 8) for x in p.lon],
+            "displacement_m": [cell(x, 5) for x in p.displacement_m],
+            "smnd_m": [cell(x, 5) for x in p.smnd_m]}
     return zlib.compress(json.dumps(body, separators=(",", ":")).encode(), 6)
 
 
@@ -44,3 +46,14 @@ def test_the_profile_written_in_chunks_is_the_whole_body_compressed(result, chun
     got = np.array([np.nan if v is None else v for v in back["elevation_m"]])
     np.testing.assert_allclose(got[finite], p.elevation_m[finite], rtol=0, atol=5e-6)
     assert np.isnan(got[~finite]).all()
+
+
+def test_the_stored_profile_reads_back_as_arrays_with_nan_in_its_gaps(result):
+    back = schemas.read_profile_blob(schemas.profile_blob(result))
+    p = result.profile
+    for name, atol in (("distance_m", 5e-4), ("elevation_m", 5e-6), ("lat", 5e-9),
+                       ("lon", 5e-9), ("displacement_m", 5e-6), ("smnd_m", 5e-6)):
+        assert back[name].dtype == float
+        np.testing.assert_allclose(back[name], getattr(p, name), rtol=0, atol=atol,
+                                   equal_nan=True, err_msg=name)
+    assert np.isnan(back["elevation_m"]).any()

@@ -7,13 +7,8 @@
   // says that not all are shown.
   const PAGE_SIZE = 500;
   const MAX_FEATURES = 5000;
-  // IRI classes (m/km) coloured smooth to rough, after the IRI scale of Sayers, Gillespie and
-  // Paterson (1986, World Bank Technical Paper 46): new pavements below 2, older ones 2 to 4,
-  // worn 4 to 6, damaged 6 to 8, rough above.
-  const IRI_CLASSES = [
-    [2, "#1a9850", "below 2"], [4, "#91cf60", "2 to 4"], [6, "#fee08b", "4 to 6"],
-    [8, "#fc8d59", "6 to 8"], [Infinity, "#d73027", "above 8"],
-  ];
+  // IRI classes (m/km), smooth to rough: [upper bound, colour, label] (app/plotting.py)
+  const IRI_CLASSES = config.iriClasses.map(([upper, c, label]) => [upper ?? Infinity, c, label]);
   const COLOURS = { speed_bump: "#d62728", pothole: "#1f77b4" };
   const NAMES = { speed_bump: "speed bump", pothole: "pothole" };
 
@@ -51,16 +46,31 @@
 
   const escape = (text) => String(text).replace(/[&<>"']/g, (c) => `&#${c.charCodeAt(0)};`);
 
+  // How a property is shown: its label and its value in the unit a person reads
+  const SHOWN = {
+    height_m: ["height", (v) => `${(100 * v).toFixed(1)} cm`],
+    length_m: ["length", (v) => `${(100 * v).toFixed(0)} cm`],
+    severity_mps2: ["jolt felt", (v) => `${v.toFixed(1)} m/s²`],
+    height_resolved: ["height from the profile", (v) => (v ? "yes" : "no, from the jolt")],
+    observations: ["trips that saw it", String], devices: ["devices", String],
+    confidence: ["confidence", (v) => `${Math.round(100 * v)} %`],
+    iri_m_per_km: ["IRI", (v) => `${v.toFixed(1)} m/km`],
+    spread: ["spread", (v) => `${v.toFixed(1)} m/km`],
+  };
+
   function table(props) {
-    const rows = Object.entries(props).filter(([, v]) => v !== null && typeof v !== "object")
-      .map(([k, v]) => `<tr><td>${escape(k)}</td><td>${escape(v)}</td></tr>`);
+    const rows = Object.entries(props).filter(([k, v]) => v !== null && typeof v !== "object"
+      && k !== "id" && k !== "type").map(([k, v]) => {
+      const [label, show] = SHOWN[k] || [k.replace(/_/g, " "), String];
+      return `<tr><td>${escape(label)}</td><td>${escape(show(v))}</td></tr>`;
+    });
     return `<table class="pt-props">${rows.join("")}</table>`;
   }
 
   function anomalyPopup(feature) {
     const p = feature.properties;
-    const img = `<img class="pt-profile" alt="profile of the road across it"
-      src="v1/anomalies/${encodeURIComponent(feature.id)}/profile.png">`;
+    const img = `<img class="pt-profile" alt="profile of the road across it" width="420"
+      height="230" src="v1/anomalies/${encodeURIComponent(feature.id)}/profile.png">`;
     return `<h4>${NAMES[p.type] || escape(p.type)} ${escape(feature.id)}</h4>${table(p)}${img}`;
   }
 
@@ -87,7 +97,7 @@
     const popup = () => anomalyPopup(feature);
     if (feature.geometry.type === "LineString") {
       L.geoJSON(feature, { style: { color: COLOURS[p.type], weight: 4 } })
-        .bindPopup(popup, { maxWidth: 460 }).addTo(anomalies);
+        .bindPopup(popup, { minWidth: 420, maxWidth: 460 }).addTo(anomalies);
     }
     const size = symbolSize(p);
     const icon = L.divIcon({ className: "", iconSize: [size, size],
@@ -95,7 +105,7 @@
         data-id="${escape(feature.id)}"></div>` });
     const marker = L.marker(centre(feature.geometry), { icon, title: NAMES[p.type] });
     marker.feature = feature;
-    marker.bindPopup(popup, { maxWidth: 460 }).addTo(anomalies);
+    marker.bindPopup(popup, { minWidth: 420, maxWidth: 460 }).addTo(anomalies);
   }
 
   function iriColour(iri) {
@@ -105,7 +115,7 @@
   function addStretch(feature) {
     const p = feature.properties;
     L.geoJSON(feature, { style: { color: iriColour(p.iri_m_per_km), weight: 6, opacity: 0.85 } })
-      .bindPopup(`<h4>IRI ${escape(p.iri_m_per_km)} m/km</h4>${table(p)}`).addTo(roughness);
+      .bindPopup(`<h4>Roughness</h4>${table(p)}`).addTo(roughness);
   }
 
   // Every page of a layer's features in the box, following the next links; null when the
