@@ -31,7 +31,7 @@ from sqlalchemy import delete, insert, select
 
 from app.agencies.models import AgencyKey
 from app.agencies.service import create_key
-from app.anomalies.models import Anomaly
+from app.anomalies.models import Anomaly, Detection
 from app.core.config import Settings
 from app.fleet.phone import Phone
 from app.importers.native import from_recording
@@ -89,6 +89,17 @@ def _anomalies(client) -> tuple[int, int]:
                              .order_by(Anomaly.lat)))
         s.commit()
     return ids[0], ids[1]
+
+
+def _seen_by(client, anomaly_id: int, trip_id: str, device_id: str) -> None:
+    """A detection of the anomaly by the trip, so that the anomaly has a profile to show."""
+    seen = datetime(2026, 1, 2, 3, 4, 5, tzinfo=UTC)
+    with client.app.state.runtime.session_factory() as s:
+        s.execute(insert(Detection), [{
+            "trip_id": trip_id, "seq": 1000, "anomaly_id": anomaly_id, "device_id": device_id,
+            "type": "speed_bump", "lat": LIMA[0], "lon": LIMA[1], "accuracy_m": 3.0,
+            "height_m": 0.06, "length_m": 0.9, "confidence": 0.9, "seen_at": seen}])
+        s.commit()
 
 
 def _an_agency_key(client) -> dict[str, str]:
@@ -170,6 +181,13 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
     call("GET", "/v1/trips/" + "x" * 65, headers=phone.headers)
     call("GET", "/v1/trips/" + "x" * 65 + "/profile", headers=phone.headers)
     call("GET", "/v1/trips/no-such-trip/profile", headers=phone.headers)
+    # the trips' figures: 200 (a PNG), 401, 404, 409 (the parked trip failed), 422
+    for trip_id in (done_id, parked_id):
+        call("GET", f"/v1/trips/{trip_id}/profile.png", headers=phone.headers)
+        call("GET", f"/v1/trips/{trip_id}/profile.png", headers=other.headers)
+    assert [r.status_code for r in answers[-4:]] == [200, 404, 409, 404]
+    call("GET", f"/v1/trips/{done_id}/profile.png")
+    call("GET", "/v1/trips/" + "x" * 65 + "/profile.png", headers=phone.headers)
 
     # vehicles: 200, 401, 404, 422
     call("GET", "/v1/vehicles/openapi-car", headers=phone.headers)
@@ -201,6 +219,14 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
     call("GET", f"/v1/anomalies/{lone_id}", headers={"X-API-Key": "not-a-key"})
     call("GET", "/v1/anomalies/987654321")
     call("GET", "/v1/anomalies/abc")
+    # the map page and an anomaly's profile picture: 200 (HTML, PNG), 401, 404, 422
+    call("GET", "/")
+    _seen_by(client, anomaly_id, done_id, phone.device_id)
+    call("GET", f"/v1/anomalies/{anomaly_id}/profile.png")
+    assert answers[-1].status_code == 200, answers[-1].text
+    call("GET", f"/v1/anomalies/{lone_id}/profile.png")
+    call("GET", f"/v1/anomalies/{anomaly_id}/profile.png", headers={"X-API-Key": "not-a-key"})
+    call("GET", "/v1/anomalies/abc/profile.png")
 
     # a device's trips: listed (200, with a next link), 401, 422; deleted (204), 401, 404, 422
     call("GET", "/v1/trips?limit=1", headers=phone.headers)
