@@ -33,7 +33,10 @@ GRID_SPACING_M = 350.0
 #: A street's length (m).
 TOWN_STREET_M = 900.0
 #: Features stay this far from either end of a street (m): beyond the service's default
-#: privacy margin (PAVETRACE_PRIVACY_MARGIN_M, 200 m), with room for the GPS's error.
+#: privacy margin (PAVETRACE_PRIVACY_MARGIN_M, 200 m), with room for the GPS's error. The
+#: margin also holds in a straight line from the ends, since the streets curve gently
+#: (make_road's "gentle" course; a "city" one turns corners, and brings a feature 250 m
+#: along the street within 200 m of its start).
 FEATURE_MARGIN_M = 250.0
 #: The streets' roughness classes, taken in turn: from a new road (A) to a rough one (D).
 STREET_CLASSES = ("A", "C", "B", "D")
@@ -73,7 +76,7 @@ def town(seed: int = 1, streets: int = 6, length_m: float = TOWN_STREET_M,
             bump_height_m=BUMP_HEIGHT_M, bump_length_m=BUMP_LENGTH_M,
             pothole_depth_m=POTHOLE_DEPTH_M, pothole_length_m=POTHOLE_LENGTH_M,
             margin_m=FEATURE_MARGIN_M, origin_lat=float(lat), origin_lon=float(lon),
-            route_style="city")
+            route_style="gentle")
         out.append(Street(name=f"street {i + 1} (class {road.road_class})", road=road))
     return out
 

@@ -128,7 +128,10 @@
       const r = await fetch(url, { signal, headers: { Accept: "application/geo+json" } });
       if (r.status === 404) return null;
       const body = await r.json();
-      if (!r.ok) return { error: body.detail || `${path} answered ${r.status}` };
+      if (!r.ok) {
+        const why = body.detail || `${path} answered ${r.status}`;
+        return { error: body.field === "bbox" ? `Zoom in to see the features. ${why}` : why };
+      }
       features.push(...body.features);
       matched = body.numberMatched;
       const next = (body.links || []).find((l) => l.rel === "next");
@@ -142,8 +145,9 @@
     const controller = (state.controller = new AbortController());
     document.body.dataset.state = "loading";
     const b = map.getBounds();
-    const bbox = [b.getWest(), b.getSouth(), b.getEast(), b.getNorth()]
-      .map((x) => x.toFixed(6)).join(",");
+    const clamp = (x, limit) => Math.max(-limit, Math.min(limit, x)).toFixed(6);
+    const bbox = [clamp(b.getWest(), 180), clamp(b.getSouth(), 90), clamp(b.getEast(), 180),
+      clamp(b.getNorth(), 90)].join(",");
     try {
       const [found, stretches] = await Promise.all([
         fetchAll("v1/anomalies", bbox, controller.signal),

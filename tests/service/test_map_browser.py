@@ -1,0 +1,177 @@
+"""The map page in a real browser: Debian's chromium driven by Playwright, on a real server
+(uvicorn, the embedded default) that two simulated phones filled over two streets of the
+simulated town. The background tiles' URL cannot be reached, as on a closed network.
+
+Screenshots are kept as artifacts: in ``PAVETRACE_ARTIFACTS`` when it is set, else in the
+run's temporary folder (the test prints where)."""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+from pathlib import Path
+
+import httpx
+import pytest
+from playwright.sync_api import Page, sync_playwright
+
+from app.anomalies.geo import distance_m
+from app.core.config import Settings
+from app.fleet.run import run_fleet
+from app.simulator.town import town
+
+from .conftest import TEST_RATE_LIMITS, live_server
+from .test_map import SHORT_TOWN
+
+#: Debian's chromium (apt-get install chromium; .ci/run installs it), never a browser
+#: downloaded by ``playwright install``.
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu",
+                  "--disable-background-networking"]
+SEED = 5
+VIEWPORT = {"width": 1200, "height": 800}
+#: A published anomaly lies this close to the true feature it is (m): the simulated GPS's
+#: error (3 m, correlated over a minute) merged over the trips, with room to spare.
+TRUE_POSITION_M = 12.0
+
+
+def _closed_port() -> int:
+    """A port of 127.0.0.1 where nothing listens."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def artifacts(tmp_path_factory) -> Path:
+    where = os.environ.get("PAVETRACE_ARTIFACTS")
+    path = Path(where) if where else tmp_path_factory.mktemp("artifacts")
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    """The server's URL and the fleet's report, the map opening on the town's first street."""
+    street = town(SEED, streets=SHORT_TOWN["streets"], length_m=SHORT_TOWN["street_m"])[0]
+    lat, lon = street.road.route.position(SHORT_TOWN["street_m"] / 2)
+    path = tmp_path_factory.mktemp("browser") / "map.sqlite3"
+    settings = Settings(
+        database_url=f"sqlite:///{path}", **TEST_RATE_LIMITS,
+        map_tile_url=f"http://127.0.0.1:{_closed_port()}/{{z}}/{{x}}/{{y}}.png",
+        map_center_lat=float(lat), map_center_lon=float(lon), map_zoom=16)
+    with live_server(settings) as base, httpx.Client(base_url=base, timeout=60) as client:
+        report = run_fleet(client, seed=SEED, say=lambda line: None, **SHORT_TOWN)
+        assert report.done == report.trips
+        yield base, client, report
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if not Path(CHROMIUM).exists():
+        pytest.fail(f"{CHROMIUM} is missing: apt-get install chromium (.ci/run does)",
+                    pytrace=False)
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
+        yield b
+        b.close()
+
+
+def _open(browser, base: str) -> tuple[Page, dict]:
+    """The page, once its first load is over, and what went wrong on the way."""
+    page = browser.new_page(viewport=VIEWPORT)
+    seen = {"errors": [], "failed": [], "refused": []}
+    page.on("pageerror", lambda e: seen["errors"].append(str(e)))
+    page.on("requestfailed", lambda r: seen["failed"].append(r.url))
+    page.on("response", lambda r: r.status >= 400 and seen["refused"].append((r.status, r.url)))
+    page.goto(base + "/")
+    page.wait_for_function("document.body.dataset.state === 'ready'", timeout=30_000)
+    return page, seen
+
+
+MARKERS = """() => {
+  const out = [];
+  window.pavetrace.anomalies.eachLayer((layer) => {
+    if (layer.getLatLng) {
+      const at = layer.getLatLng();
+      out.push({id: layer.feature.id, type: layer.feature.properties.type,
+                lat: at.lat, lon: at.lng});
+    }
+  });
+  return out;
+}"""
+
+
+def test_the_markers_are_where_the_bumps_and_potholes_are(served, browser, artifacts):
+    base, client, report = served
+    page, seen = _open(browser, base)
+    page.screenshot(path=str(artifacts / "map.png"))
+    print(f"screenshots in {artifacts}")
+
+    markers = page.evaluate(MARKERS)
+    features = client.get("/v1/anomalies", params={"bbox": report.bbox}).json()["features"]
+    assert features
+    # each published anomaly is one marker, at its centre, of its type
+    assert sorted(m["id"] for m in markers) == sorted(f["id"] for f in features)
+    by_id = {m["id"]: m for m in markers}
+    for f in features:
+        m = by_id[f["id"]]
+        coordinates = f["geometry"]["coordinates"]
+        lon, lat = coordinates if f["geometry"]["type"] == "Point" else [
+            (a + b) / 2 for a, b in zip(coordinates[0], coordinates[-1], strict=True)]
+        assert m["type"] == f["properties"]["type"]
+        assert math.isclose(m["lat"], lat, abs_tol=1e-6)
+        assert math.isclose(m["lon"], lon, abs_tol=1e-6)
+    # and the markers are where the town's true bumps and potholes are
+    truth = [(f.type, *s.road.route.position(f.centre_m)) for s in report.streets
+             for f in s.road.features]
+    for m in markers:
+        nearest = min(distance_m(m["lat"], m["lon"], float(la), float(lo))
+                      for kind, la, lo in truth if kind == m["type"])
+        assert nearest < TRUE_POSITION_M, m
+    found = sum(any(distance_m(m["lat"], m["lon"], float(la), float(lo)) < TRUE_POSITION_M
+                    for m in markers if m["type"] == kind) for kind, la, lo in truth)
+    assert found >= 0.6 * len(truth), (found, len(truth))
+
+    # the count, the legend and the scale are shown; nothing failed but the tiles
+    assert page.locator(".pt-count").inner_text() == f"{len(features)} anomalies shown"
+    assert "speed bumps" in page.locator(".pt-legend").inner_text()
+    assert page.locator(".leaflet-control-scale-line").inner_text().endswith(("m", "km"))
+    assert seen["errors"] == []
+    assert seen["failed"], "the tiles were asked for"
+    assert all(url.endswith(".png") and "/map/" not in url for url in seen["failed"])
+    assert all(status == 404 and "/v1/roughness" in url for status, url in seen["refused"])
+    page.close()
+
+
+def test_a_click_shows_the_anomalys_properties_and_its_profile(served, browser, artifacts):
+    base, client, report = served
+    page, _ = _open(browser, base)
+    feature = client.get("/v1/anomalies", params={"bbox": report.bbox,
+                                                  "type": "speed_bump"}).json()["features"][0]
+    page.locator(f'.pt-symbol[data-id="{feature["id"]}"]').click()
+    popup = page.locator(".leaflet-popup-content")
+    popup.wait_for()
+    text = popup.inner_text()
+    assert f"speed bump {feature['id']}" in text
+    assert f"{100 * feature['properties']['height_m']:.1f} cm" in text
+    image = popup.locator("img.pt-profile")
+    page.wait_for_function("(img) => img.complete && img.naturalWidth > 0",
+                           arg=image.element_handle())
+    assert image.evaluate("(img) => [img.naturalWidth, img.naturalHeight]") == [420, 230]
+    page.wait_for_function("getComputedStyle(document.querySelector('.leaflet-popup'))"
+                           ".opacity === '1'")  # the popup's fade-in is over
+    page.screenshot(path=str(artifacts / "map-details.png"))
+    page.close()
+
+
+def test_zoomed_out_too_far_the_count_says_why(served, browser):
+    base, _, _ = served
+    page, seen = _open(browser, base)
+    page.evaluate("window.pavetrace.map.setZoom(5)")
+    count = page.locator(".pt-count.pt-warn")
+    count.wait_for()
+    assert count.inner_text().startswith("Zoom in to see the features. bbox covers")
+    assert seen["errors"] == []
+    page.close()
