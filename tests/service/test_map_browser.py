@@ -3,7 +3,11 @@
 simulated town. The background tiles' URL cannot be reached, as on a closed network.
 
 Screenshots are kept as artifacts: in ``PAVETRACE_ARTIFACTS`` when it is set, else in the
-run's temporary folder (the test prints where)."""
+run's temporary folder (the test prints where). The README's picture is taken the same way
+from a served map that ``pavetrace fleet`` filled::
+
+    python -m tests.service.test_map_browser 'http://127.0.0.1:8000/#16/37.2300/-80.4130' docs/img/map.png
+"""
 
 from __future__ import annotations
 
@@ -78,14 +82,14 @@ def browser():
         b.close()
 
 
-def _open(browser, base: str) -> tuple[Page, dict]:
+def _open(browser, base: str, view: str = "") -> tuple[Page, dict]:
     """The page, once its first load is over, and what went wrong on the way."""
     page = browser.new_page(viewport=VIEWPORT)
     seen = {"errors": [], "failed": [], "refused": []}
     page.on("pageerror", lambda e: seen["errors"].append(str(e)))
     page.on("requestfailed", lambda r: seen["failed"].append(r.url))
     page.on("response", lambda r: r.status >= 400 and seen["refused"].append((r.status, r.url)))
-    page.goto(base + "/")
+    page.goto(base + "/" + view)
     page.wait_for_function("document.body.dataset.state === 'ready'", timeout=30_000)
     return page, seen
 
@@ -166,12 +170,31 @@ def test_a_click_shows_the_anomalys_properties_and_its_profile(served, browser, 
     page.close()
 
 
-def test_zoomed_out_too_far_the_count_says_why(served, browser):
+def test_a_link_keeps_the_view_and_zoomed_out_too_far_the_count_says_why(served, browser):
     base, _, _ = served
-    page, seen = _open(browser, base)
-    page.evaluate("window.pavetrace.map.setZoom(5)")
+    page, seen = _open(browser, base, "#5/37.2/-80.4")
+    assert page.evaluate("window.pavetrace.map.getZoom()") == 5
     count = page.locator(".pt-count.pt-warn")
     count.wait_for()
     assert count.inner_text().startswith("Zoom in to see the features. bbox covers")
+    page.evaluate("window.pavetrace.map.setView([37.23, -80.41], 17)")
+    page.wait_for_function("location.hash === '#17/37.23000/-80.41000'")
     assert seen["errors"] == []
     page.close()
+
+
+def screenshot(url: str, path: str) -> None:
+    """A screenshot of the map page at ``url``, once its features are loaded."""
+    base, _, view = url.partition("#")
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
+        page, _ = _open(b, base.rstrip("/"), f"#{view}" if view else "")
+        page.wait_for_timeout(500)  # the last tiles, when there are any
+        page.screenshot(path=path)
+        b.close()
+
+
+if __name__ == "__main__":
+    import sys
+
+    screenshot(sys.argv[1], sys.argv[2])

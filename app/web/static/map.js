@@ -12,7 +12,15 @@
   const COLOURS = { speed_bump: "#d62728", pothole: "#1f77b4" };
   const NAMES = { speed_bump: "speed bump", pothole: "pothole" };
 
-  const map = L.map("map", { center: config.center, zoom: config.zoom });
+  // the view is kept in the address (#zoom/lat/lon), so that a link shows the same place
+  const view = location.hash.slice(1).split("/").map(Number);
+  const linked = view.length === 3 && view.every(Number.isFinite);
+  const map = L.map("map", linked ? { center: [view[1], view[2]], zoom: view[0] }
+    : { center: config.center, zoom: config.zoom });
+  map.on("moveend", () => {
+    const c = map.getCenter();
+    history.replaceState(null, "", `#${map.getZoom()}/${c.lat.toFixed(5)}/${c.lng.toFixed(5)}`);
+  });
   if (config.tileUrl) {
     // a tile that cannot be fetched stays hidden: the plain background shows through
     L.tileLayer(config.tileUrl, { attribution: config.tileAttribution, maxZoom: 19 })
