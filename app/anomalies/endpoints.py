@@ -8,7 +8,13 @@ from starlette.datastructures import URL
 
 from app.agencies.deps import READER_UNAUTHORIZED, CurrentAgency, OptionalDevice
 from app.anomalies import service
-from app.anomalies.schemas import AnomalyCollection, AnomalyFeature, AnomalyType, feature
+from app.anomalies.schemas import (
+    AnomalyCollection,
+    AnomalyFeature,
+    AnomalyType,
+    GeometryKind,
+    feature,
+)
 from app.core.config import Settings
 from app.core.deps import SessionDep, SettingsDep
 from app.core.errors import Unauthorized, error_response
@@ -16,6 +22,10 @@ from app.core.errors import Unauthorized, error_response
 #: Both credentials are optional on the anomaly routes (OpenAPI says so with an empty
 #: requirement): without either, the published anomalies.
 ANONYMOUS_TOO = {"security": [{}]}
+#: The ``geometry`` parameter of every listing.
+GEOMETRY_QUERY = Query(description="line (the default): each feature is the LineString of "
+                       "its segment of road from start to end, in its direction of travel; "
+                       "point: its centre")
 
 router = APIRouter(prefix="/v1/anomalies", tags=["anomalies"])
 GEOJSON = "application/geo+json"
@@ -45,7 +55,7 @@ def own_url(request: Request, settings: Settings) -> URL:
             openapi_extra=ANONYMOUS_TOO,
             responses={**READER_UNAUTHORIZED,
                        422: error_response("A query parameter is wrong (bbox, type, limit, "
-                                           "offset, min_observations, mine)")})
+                                           "offset, min_observations, mine, geometry)")})
 def list_anomalies(
     request: Request,
     session: SessionDep,
@@ -61,6 +71,7 @@ def list_anomalies(
         "the device's Authorization: Bearer token)")] = False,
     limit: Annotated[int, Query(ge=1, le=10_000)] = 100,
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+    geometry: Annotated[GeometryKind, GEOMETRY_QUERY] = "line",
 ) -> GeoJSONResponse:
     """The road anomalies in a bounding box, as a GeoJSON FeatureCollection.
 
@@ -83,7 +94,7 @@ def list_anomalies(
     if offset + len(rows) < matched:
         nxt = here.include_query_params(offset=offset + len(rows), limit=limit)
         links.append({"href": str(nxt), "rel": "next", "type": GEOJSON})
-    body = {"type": "FeatureCollection", "features": [feature(a) for a in rows],
+    body = {"type": "FeatureCollection", "features": [feature(a, geometry) for a in rows],
             "numberMatched": matched, "numberReturned": len(rows), "links": links}
     return GeoJSONResponse(body)
 
@@ -94,10 +105,12 @@ def list_anomalies(
                        404: error_response("There is no such anomaly, or it is not published "
                                            "and neither an agency key nor a device whose trips "
                                            "fed it asks"),
-                       422: error_response("anomaly_id is not a whole number from 1 to 2^62")})
+                       422: error_response("anomaly_id is not a whole number from 1 to 2^62, or "
+                                           "geometry is neither line nor point")})
 def read_anomaly(
     session: SessionDep, settings: SettingsDep, agency: CurrentAgency, device: OptionalDevice,
     anomaly_id: Annotated[int, Path(ge=1, le=2**62)],
+    geometry: Annotated[GeometryKind, GEOMETRY_QUERY] = "line",
 ) -> GeoJSONResponse:
     """One anomaly as a GeoJSON Feature: a published one to anyone, any to an agency's
     X-API-Key, and one its trips fed to a device's Authorization: Bearer token."""
@@ -105,4 +118,4 @@ def read_anomaly(
         session=session, anomaly_id=anomaly_id,
         min_devices=None if agency else service.publish_floor(settings),
         device_id=device.id if device is not None else None)
-    return GeoJSONResponse(feature(anomaly))
+    return GeoJSONResponse(feature(anomaly, geometry))

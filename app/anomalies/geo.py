@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 EARTH_RADIUS_M = 6_371_008.8
 M_PER_DEG_LAT = math.pi * EARTH_RADIUS_M / 180.0
 
@@ -30,3 +32,68 @@ def bbox_area_km2(min_lon: float, min_lat: float, max_lon: float, max_lat: float
     r_km = EARTH_RADIUS_M / 1000.0
     return (r_km ** 2 * math.radians(max_lon - min_lon)
             * (math.sin(math.radians(max_lat)) - math.sin(math.radians(min_lat))))
+
+
+def bearing_deg(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
+    """Initial great-circle bearing from the first point to the second (degrees clockwise
+    from north, 0..360)."""
+    p1, p2 = math.radians(lat1), math.radians(lat2)
+    dl = math.radians(lon2 - lon1)
+    y = math.sin(dl) * math.cos(p2)
+    x = math.cos(p1) * math.sin(p2) - math.sin(p1) * math.cos(p2) * math.cos(dl)
+    return math.degrees(math.atan2(y, x)) % 360.0
+
+
+def heading_difference_deg(a: float, b: float) -> float:
+    """The angle between two headings (degrees, 0..180)."""
+    d = abs(a - b) % 360.0
+    return 360.0 - d if d > 180.0 else d
+
+
+def mean_heading_deg(headings: list[float], weights: list[float] | None = None) -> float | None:
+    """The circular mean of headings (degrees, 0..360); None when there are none or they
+    cancel out."""
+    if not headings:
+        return None
+    w = weights or [1.0] * len(headings)
+    s = sum(wi * math.sin(math.radians(h)) for h, wi in zip(headings, w, strict=True))
+    c = sum(wi * math.cos(math.radians(h)) for h, wi in zip(headings, w, strict=True))
+    if math.hypot(s, c) < 1e-9:
+        return None
+    return math.degrees(math.atan2(s, c)) % 360.0
+
+
+def local_xy(lat: float, lon: float, lat0: float, lon0: float) -> tuple[float, float]:
+    """East and north (m) of a point from (lat0, lon0) on the local tangent plane: exact
+    to well under a centimetre over the few hundred metres it is used for."""
+    return ((lon - lon0) * M_PER_DEG_LAT * math.cos(math.radians(lat0)),
+            (lat - lat0) * M_PER_DEG_LAT)
+
+
+#: Half the chord over which a trip's direction of travel is taken at a place (m): 10 m either
+#: side spans one to two GPS fixes at town speeds (1 Hz at 5-20 m/s), long enough that a
+#: fix's few metres of noise turn the chord by well under the heading tolerance, short
+#: enough to follow a street's bends.
+HEADING_BASE_M = 10.0
+
+
+def heading_along(along_m, lat, lon, at_m: float, base_m: float = HEADING_BASE_M
+                  ) -> float | None:
+    """The direction of travel (degrees clockwise from north) at ``at_m`` along a track
+    given on a distance grid (``along_m`` increasing; NaN positions in gaps): the bearing of
+    the chord from ``at_m - base_m`` to ``at_m + base_m`` (clipped to the track's finite
+    part); None where the chord is shorter than a metre (no finite track either side)."""
+    d = np.asarray(along_m, float)
+    la, lo = np.asarray(lat, float), np.asarray(lon, float)
+    ok = np.isfinite(la) & np.isfinite(lo) & np.isfinite(d)
+    if ok.sum() < 2:
+        return None
+    d, la, lo = d[ok], la[ok], lo[ok]
+    a, b = max(at_m - base_m, d[0]), min(at_m + base_m, d[-1])
+    if b - a < 1.0:
+        return None
+    lat_a, lon_a = float(np.interp(a, d, la)), float(np.interp(a, d, lo))
+    lat_b, lon_b = float(np.interp(b, d, la)), float(np.interp(b, d, lo))
+    if distance_m(lat_a, lon_a, lat_b, lon_b) < 1.0:
+        return None
+    return bearing_deg(lat_a, lon_a, lat_b, lon_b)

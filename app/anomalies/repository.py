@@ -1,20 +1,34 @@
-"""Queries of anomalies by bounding box: GiST on PostGIS, R*Tree on SQLite, never a table scan."""
+"""Queries of features (anomalies, roughness) by bounding box: GiST on PostGIS, R*Tree on
+SQLite, never a table scan."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 from geoalchemy2 import Geometry
-from sqlalchemy import Column, Integer, MetaData, Select, Table, func, literal_column, select
+from sqlalchemy import (
+    Column,
+    ColumnElement,
+    Integer,
+    MetaData,
+    Select,
+    Table,
+    func,
+    literal_column,
+    select,
+)
 from sqlalchemy.orm import Session
 
 from app.anomalies.models import Anomaly, Detection
 
-#: SQLite's R*Tree (made by the migrations, kept by triggers) holds each position as 32-bit
-#: integers of 1e-7 degree (``rtree_i32``): exact at about 1 cm, so it can answer a box on its
-#: own, counts included, without touching the table; its third dimension (0004) is the
-#: anomaly's distinct devices (min = max), so that it answers the published ones on its own.
+#: SQLite's R*Tree (made by the migrations, kept by triggers) holds each segment's box as
+#: 32-bit integers of 1e-7 degree (``rtree_i32``): exact at about 1 cm, so it can answer a box
+#: on its own, counts included, without touching the table; its third dimension (0004) is the
+#: anomaly's distinct devices (min = max), so that it answers the published ones on its own,
+#: and its fourth (0007) the rank of its status (STATUS_RANK), so that it leaves the repaired
+#: out on its own too.
 RTREE_SCALE = 10_000_000
 anomalies_rtree = Table(
     "anomalies_rtree", MetaData(),
@@ -22,104 +36,156 @@ anomalies_rtree = Table(
     Column("min_lon", Integer), Column("max_lon", Integer),
     Column("min_lat", Integer), Column("max_lat", Integer),
     Column("min_devices", Integer), Column("max_devices", Integer),
+    Column("min_status", Integer), Column("max_status", Integer),
 )
-#: The PostGIS point generated from lon/lat (made by the migration, GiST-indexed).
-anomalies_geom = literal_column("anomalies.geom", type_=Geometry("POINT", srid=4326))
+#: The PostGIS LineString from start to end generated from the columns (made by the
+#: migrations, GiST-indexed).
+anomalies_geom = literal_column("anomalies.geom", type_=Geometry("LINESTRING", srid=4326))
+#: Each status's rank in the R*Tree (the migration 0007 writes the same numbers).
+STATUS_RANK = {"active": 0, "possibly_repaired": 1, "repaired": 2}
 
 BBox = tuple[float, float, float, float]
 
 
-def _in_rtree(bbox: BBox) -> tuple:
-    """The R*Tree's condition for the box: positions on the 1e-7 degree grid inside it."""
+@dataclass(frozen=True)
+class Layer:
+    """A table of features queried by bounding box: its model (with ``id`` and ``devices``
+    columns), SQLite's R*Tree of it, PostGIS's indexed geometry of it, and the ids of the
+    features a device's trips fed. The anomalies are one (ANOMALIES), the roughness's
+    stretches another (``app.roughness.repository``)."""
+
+    model: type
+    rtree: Table
+    geom: ColumnElement
+    fed_by: Callable[[str], Select]
+    #: Whether the features have a status (its rank the R*Tree's fourth dimension).
+    has_status: bool = False
+
+
+ANOMALIES = Layer(
+    model=Anomaly, rtree=anomalies_rtree, geom=anomalies_geom,
+    fed_by=lambda device_id: select(Detection.anomaly_id).where(
+        Detection.device_id == device_id),
+    has_status=True)
+
+
+def _in_rtree(bbox: BBox, layer: Layer = ANOMALIES) -> tuple:
+    """The R*Tree's condition for the box: boxes on the 1e-7 degree grid that meet it."""
     min_lon, min_lat, max_lon, max_lat = bbox
-    r, s = anomalies_rtree, RTREE_SCALE
+    r, s = layer.rtree, RTREE_SCALE
     return (r.c.max_lon >= math.ceil(min_lon * s), r.c.min_lon <= math.floor(max_lon * s),
             r.c.max_lat >= math.ceil(min_lat * s), r.c.min_lat <= math.floor(max_lat * s))
 
 
-def in_bbox(stmt: Select, dialect: str, bbox: BBox) -> Select:
-    """Restrict a select over anomalies to the box (min_lon, min_lat, max_lon, max_lat)."""
+def in_bbox(stmt: Select, dialect: str, bbox: BBox, layer: Layer = ANOMALIES) -> Select:
+    """Restrict a select over the layer to the features whose box meets the box
+    (min_lon, min_lat, max_lon, max_lat)."""
     min_lon, min_lat, max_lon, max_lat = bbox
+    model = layer.model
     if dialect == "postgresql":
         envelope = func.ST_MakeEnvelope(min_lon, min_lat, max_lon, max_lat, 4326)
-        return stmt.where(anomalies_geom.op("&&")(envelope))
+        return stmt.where(layer.geom.op("&&")(envelope))
     if dialect == "sqlite":
-        r = anomalies_rtree
-        return stmt.join(r, r.c.id == Anomaly.id).where(*_in_rtree(bbox))
-    return stmt.where(Anomaly.lon.between(min_lon, max_lon), Anomaly.lat.between(min_lat, max_lat))
+        r = layer.rtree
+        return stmt.join(r, r.c.id == model.id).where(*_in_rtree(bbox, layer))
+    return stmt.where(model.lon.between(min_lon, max_lon), model.lat.between(min_lat, max_lat))
 
 
 def bbox_select(
     dialect: str, bbox: BBox, *, type_: str | None = None, min_observations: int | None = None,
     min_devices: int | None = None, fed_by: str | None = None,
+    statuses: tuple[str, ...] | None = None, layer: Layer = ANOMALIES,
 ) -> Select:
-    """The anomalies in the box: of ``type_``, seen by at least ``min_observations`` trips and
-    ``min_devices`` devices, and fed by a detection of device ``fed_by`` (each when given)."""
-    stmt = in_bbox(select(Anomaly), dialect, bbox)
+    """The features in the box: of ``type_``, seen by at least ``min_observations`` trips and
+    ``min_devices`` devices, fed by a trip of device ``fed_by``, and of one of ``statuses``
+    (each when given)."""
+    model = layer.model
+    stmt = in_bbox(select(model), dialect, bbox, layer)
     if type_ is not None:
-        stmt = stmt.where(Anomaly.type == type_)
+        stmt = stmt.where(model.type == type_)
     if min_observations is not None:
-        stmt = stmt.where(Anomaly.observations >= min_observations)
+        stmt = stmt.where(model.observations >= min_observations)
     if min_devices is not None:
-        stmt = stmt.where(Anomaly.devices >= min_devices)
+        stmt = stmt.where(model.devices >= min_devices)
     if fed_by is not None:
-        stmt = stmt.where(Anomaly.id.in_(
-            select(Detection.anomaly_id).where(Detection.device_id == fed_by)))
+        stmt = stmt.where(model.id.in_(layer.fed_by(fed_by)))
+    if statuses is not None:
+        stmt = stmt.where(model.status.in_(statuses))
     return stmt
 
 
 def _rtree_alone(dialect: str, filters: dict) -> bool:
-    """Whether SQLite's R*Tree answers on its own: no filter but the devices floor."""
-    return dialect == "sqlite" and all(v is None for k, v in filters.items()
-                                       if k != "min_devices")
+    """Whether SQLite's R*Tree answers on its own: no filter but the devices floor and the
+    statuses (when they are a range of ranks)."""
+    return dialect == "sqlite" and _rank_range(filters.get("statuses")) is not False and all(
+        v is None for k, v in filters.items() if k not in ("min_devices", "statuses"))
 
 
-def _rtree_select(bbox: BBox, columns, min_devices: int | None = None) -> Select:
-    r = anomalies_rtree
-    stmt = select(*columns).select_from(r).where(*_in_rtree(bbox))
-    return stmt if min_devices is None else stmt.where(r.c.max_devices >= min_devices)
+def _rank_range(statuses: tuple[str, ...] | None) -> tuple[int, int] | None | bool:
+    """The statuses as a range of R*Tree ranks (None: any; False: not a range)."""
+    if statuses is None:
+        return None
+    ranks = sorted(STATUS_RANK[s] for s in set(statuses))
+    return (ranks[0], ranks[-1]) if ranks == list(range(ranks[0], ranks[-1] + 1)) else False
+
+
+def _rtree_select(bbox: BBox, columns, min_devices: int | None = None,
+                  statuses: tuple[str, ...] | None = None, layer: Layer = ANOMALIES) -> Select:
+    r = layer.rtree
+    stmt = select(*columns).select_from(r).where(*_in_rtree(bbox, layer))
+    if min_devices is not None:
+        stmt = stmt.where(r.c.max_devices >= min_devices)
+    ranks = _rank_range(statuses)
+    if ranks:
+        stmt = stmt.where(r.c.max_status >= ranks[0], r.c.min_status <= ranks[1])
+    return stmt
 
 
 def page_select(dialect: str, bbox: BBox, *, limit: int = 100, offset: int = 0,
-                **filters) -> Select:
+                layer: Layer = ANOMALIES, **filters) -> Select:
     """One page of the box, in id order (``filters`` those of :func:`bbox_select`).
 
     PostgreSQL orders on ``id + 0`` so that the planner takes the matches from the GiST
     index and sorts them (a few ms for a city's 10^4) rather than walking the primary key
-    and testing every row; SQLite, without filters but the devices floor, pages the R*Tree's
-    ids alone and reads only the page's rows."""
+    and testing every row; SQLite, without filters but the devices floor and the statuses,
+    pages the R*Tree's ids alone and reads only the page's rows."""
+    model = layer.model
     if _rtree_alone(dialect, filters):
-        r = anomalies_rtree
-        ids = (_rtree_select(bbox, [r.c.id], filters.get("min_devices")).order_by(r.c.id)
-               .limit(limit).offset(offset))
-        return select(Anomaly).where(Anomaly.id.in_(ids)).order_by(Anomaly.id)
-    stmt = bbox_select(dialect, bbox, **filters)
-    return stmt.order_by(Anomaly.id + 0).limit(limit).offset(offset)
+        r = layer.rtree
+        ids = (_rtree_select(bbox, [r.c.id], filters.get("min_devices"),
+                             filters.get("statuses"), layer)
+               .order_by(r.c.id).limit(limit).offset(offset))
+        return select(model).where(model.id.in_(ids)).order_by(model.id)
+    stmt = bbox_select(dialect, bbox, layer=layer, **filters)
+    return stmt.order_by(model.id + 0).limit(limit).offset(offset)
 
 
-def count_select(dialect: str, bbox: BBox, **filters) -> Select:
-    """How many anomalies the box holds (from the R*Tree alone on SQLite without filters but
-    the devices floor)."""
+def count_select(dialect: str, bbox: BBox, layer: Layer = ANOMALIES, **filters) -> Select:
+    """How many features the box holds (from the R*Tree alone on SQLite without filters but
+    the devices floor and the statuses)."""
     if _rtree_alone(dialect, filters):
-        return _rtree_select(bbox, [func.count()], filters.get("min_devices"))
-    stmt = bbox_select(dialect, bbox, **filters)
-    return select(func.count()).select_from(stmt.with_only_columns(Anomaly.id).subquery())
+        return _rtree_select(bbox, [func.count()], filters.get("min_devices"),
+                             filters.get("statuses"), layer)
+    stmt = bbox_select(dialect, bbox, layer=layer, **filters)
+    return select(func.count()).select_from(stmt.with_only_columns(layer.model.id).subquery())
 
 
 def find_in_bbox(
-    session: Session, bbox: BBox, *, type_: str | None = None, min_observations: int | None = None,
-    min_devices: int | None = None, fed_by: str | None = None, limit: int = 100, offset: int = 0,
-) -> tuple[list[Anomaly], int]:
-    """One page of the anomalies in the box, ordered by id, and how many match in all."""
+    session: Session, bbox: BBox, *, limit: int = 100, offset: int = 0,
+    layer: Layer = ANOMALIES, **filters,
+) -> tuple[list, int]:
+    """One page of the features in the box, ordered by id, and how many match in all
+    (``filters`` those of :func:`bbox_select`; None for each filter not given)."""
     dialect = session.get_bind().dialect.name
-    filters = {"type_": type_, "min_observations": min_observations,
-               "min_devices": min_devices, "fed_by": fed_by}
+    filters = dict(filters.items())
+    for name in ("type_", "min_observations", "min_devices", "fed_by", "statuses"):
+        filters.setdefault(name, None)
     rows = list(session.scalars(page_select(dialect, bbox, limit=limit, offset=offset,
-                                            **filters)))
+                                            layer=layer, **filters)))
     if offset == 0 and len(rows) < limit:
         matched = len(rows)
     else:
-        matched = session.scalar(count_select(dialect, bbox, **filters)) or 0
+        matched = session.scalar(count_select(dialect, bbox, layer=layer, **filters)) or 0
     return rows, int(matched)
 
 

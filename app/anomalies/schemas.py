@@ -11,11 +11,32 @@ from app.anomalies.models import Anomaly
 from app.core.db import as_utc
 
 AnomalyType = Literal["speed_bump", "pothole"]
+#: What a feature's geometry is: the segment of road (a LineString from start to end, the
+#: default) or its centre (a Point).
+GeometryKind = Literal["line", "point"]
 
 
 class PointGeometry(BaseModel):
     type: Literal["Point"] = "Point"
     coordinates: tuple[float, float] = Field(description="[longitude, latitude]")
+
+
+class LineStringGeometry(BaseModel):
+    type: Literal["LineString"] = "LineString"
+    coordinates: list[tuple[float, float]] = Field(
+        min_length=2, max_length=2,
+        description="[[start longitude, start latitude], [end longitude, end latitude]], in "
+        "the direction of travel (the two positions are one where the extent is not known)")
+
+
+def geometry(kind: str, lat: float, lon: float, start: tuple[float, float],
+             end: tuple[float, float]) -> dict:
+    """A feature's GeoJSON geometry: the LineString from ``start`` to ``end`` (each
+    (lat, lon)), or the Point at the centre for ``kind == "point"``."""
+    if kind == "point":
+        return {"type": "Point", "coordinates": [round(lon, 8), round(lat, 8)]}
+    return {"type": "LineString", "coordinates": [[round(start[1], 8), round(start[0], 8)],
+                                                  [round(end[1], 8), round(end[0], 8)]]}
 
 
 class AnomalyProperties(BaseModel):
@@ -35,6 +56,11 @@ class AnomalyProperties(BaseModel):
         "profile; false when every detection found it too short for that (shorter than a "
         "tyre's contact patch: a metal bump, a pothole's edge, an expansion joint), and "
         "height_m is then only an estimate of what the cars felt")
+    heading_deg: float | None = Field(
+        description="The direction of travel over it (degrees clockwise from north), the "
+        "direction of the geometry's line; null when not known (seen before segments were "
+        "stored). Potholes merge only with detections travelling within 45 degrees of it, "
+        "speed bumps across both directions")
     observations: int = Field(description="Distinct trips that saw it")
     devices: int = Field(description="Distinct devices that saw it")
     confidence: float = Field(description="Confidence (0..1) that it is real: 1 - prod(1 - c) "
@@ -49,7 +75,7 @@ class AnomalyProperties(BaseModel):
 class AnomalyFeature(BaseModel):
     type: Literal["Feature"] = "Feature"
     id: int
-    geometry: PointGeometry
+    geometry: LineStringGeometry | PointGeometry
     properties: AnomalyProperties
 
 
@@ -73,16 +99,28 @@ def public_day(moment: datetime) -> str:
     return as_utc(moment).astimezone(UTC).date().isoformat()
 
 
-def feature(a: Anomaly) -> dict:
+def start_of(a) -> tuple[float, float]:
+    """(lat, lon) where a segment starts; its centre when it has no extent (NULL)."""
+    return (a.lat, a.lon) if a.start_lat is None else (a.start_lat, a.start_lon)
+
+
+def end_of(a) -> tuple[float, float]:
+    """(lat, lon) where a segment ends; its centre when it has no extent (NULL)."""
+    return (a.lat, a.lon) if a.end_lat is None else (a.end_lat, a.end_lon)
+
+
+def feature(a: Anomaly, geometry_kind: str = "line") -> dict:
     return {
         "type": "Feature",
         "id": a.id,
-        "geometry": {"type": "Point", "coordinates": [round(a.lon, 8), round(a.lat, 8)]},
+        "geometry": geometry(geometry_kind, a.lat, a.lon, start_of(a), end_of(a)),
         "properties": {
             "id": a.id, "type": a.type, "height_m": round(a.height_m, 4),
             "length_m": round(a.length_m, 3),
             "severity_mps2": None if a.severity_mps2 is None else round(a.severity_mps2, 3),
-            "height_resolved": bool(a.height_resolved), "observations": a.observations,
+            "height_resolved": bool(a.height_resolved),
+            "heading_deg": None if a.heading_deg is None else round(a.heading_deg, 1),
+            "observations": a.observations,
             "devices": a.devices, "confidence": round(a.confidence, 3),
             "first_seen": public_day(a.first_seen),
             "last_seen": public_day(a.last_seen),

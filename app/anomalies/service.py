@@ -8,7 +8,16 @@ their error, and two sightings of one feature are measured to be within
 2 sqrt(acc_1^2 + acc_2^2) of each other 99 % of the time), else it starts a new
 anomaly. An anomaly's position is the mean of its detections weighted by
 1/accuracy^2, its height and length the medians, its observations the distinct
-trips and its devices the distinct devices. A trip's detections are replaced as
+trips and its devices the distinct devices.
+
+An anomaly is a segment of road: its start and end are the weighted means of its
+detections' starts and ends (as its centre is of their centres), each detection turned to
+the anomaly's direction of travel first (a speed bump's detections from the other
+direction have start and end swapped), and its heading the weighted circular mean of
+theirs. A pothole lies in one lane: its detections merge only with an anomaly whose
+heading is within HEADING_TOLERANCE_DEG of theirs; a speed bump spans the road and merges
+across both directions. A detection or anomaly whose heading is not known (stored before
+segments were) merges either way. A trip's detections are replaced as
 a whole in one transaction, so processing a trip twice never counts it twice.
 
 Publishing: an anomaly is shown to anyone only once trips of at least
@@ -40,10 +49,21 @@ from sqlalchemy.orm import Session
 
 from app.anomalies import geo, repository
 from app.anomalies.models import Anomaly, Detection
+from app.anomalies.schemas import end_of, start_of
 from app.core.config import Settings
 from app.core.db import utcnow
 from app.core.errors import InvalidInput, NotFound
 from app.engine.results import TripResult
+
+#: How far apart (degrees) the headings of a pothole's detections may be: potholes lie in
+#: one lane, so a detection merges only with one travelling the same way. Opposite lanes
+#: differ by 180 degrees; the chord heading (``geo.HEADING_BASE_M``) of two trips in one
+#: lane differs by a few degrees on a straight and by less than 45 where a street bends
+#: (a 20 m chord on a 25 m radius bend turns 45 degrees), so 45 keeps lanes apart and
+#: one lane's trips together.
+HEADING_TOLERANCE_DEG = 45.0
+#: Types that span the road and merge across both directions of travel.
+ACROSS_BOTH_DIRECTIONS = frozenset({"speed_bump"})
 
 #: Cell size of the advisory locks that keep concurrent merges apart (degrees).
 LOCK_CELL_DEG = 0.01
@@ -68,6 +88,22 @@ class Sighting:
     severity_mps2: float | None = None
     height_resolved: bool = True
     detected_by: str = "profile"
+    #: Its extent along the road (the centre when the engine gave none) and the trip's
+    #: direction of travel over it (None when the track does not tell).
+    start_lat: float | None = None
+    start_lon: float | None = None
+    end_lat: float | None = None
+    end_lon: float | None = None
+    heading_deg: float | None = None
+
+    @property
+    def start(self) -> tuple[float, float]:
+        return (self.lat, self.lon) if self.start_lat is None else (self.start_lat,
+                                                                    self.start_lon)
+
+    @property
+    def end(self) -> tuple[float, float]:
+        return (self.lat, self.lon) if self.end_lat is None else (self.end_lat, self.end_lon)
 
 
 def _finite(x: float | None, default: float) -> float:
@@ -95,7 +131,12 @@ def sightings_from_result(
             continue
         if any(geo.distance_m(a.lat, a.lon, la, lo) < margin for la, lo in ends):
             continue
+        extent = {}
+        if all(math.isfinite(v) for v in (a.start_lat, a.start_lon, a.end_lat, a.end_lon)):
+            extent = {"start_lat": float(a.start_lat), "start_lon": float(a.start_lon),
+                      "end_lat": float(a.end_lat), "end_lon": float(a.end_lon)}
         out.append(Sighting(
+            **extent, heading_deg=geo.heading_along(d, lat, lon, float(a.centre_m)),
             seq=seq, type=a.type, lat=float(a.lat), lon=float(a.lon),
             accuracy_m=max(1.0, _finite(a.position_accuracy_m, settings.default_accuracy_m)),
             height_m=float(a.height_m), length_m=float(a.length_m),
@@ -106,6 +147,15 @@ def sightings_from_result(
             height_resolved=bool(a.height_resolved), detected_by=str(a.detected_by),
         ))
     return out
+
+
+def same_way(type_: str, heading_a: float | None, heading_b: float | None) -> bool:
+    """Whether two sightings may be of one feature by their directions of travel: always for
+    a type that spans the road (a speed bump), else when their headings are within
+    HEADING_TOLERANCE_DEG or either is not known."""
+    if type_ in ACROSS_BOTH_DIRECTIONS or heading_a is None or heading_b is None:
+        return True
+    return geo.heading_difference_deg(heading_a, heading_b) <= HEADING_TOLERANCE_DEG
 
 
 def merge_radius_m(accuracy_a: float, accuracy_b: float, settings: Settings) -> float:
@@ -130,6 +180,27 @@ def _lock_cells(session: Session, sightings: list[Sighting], settings: Settings)
                         {"ns": _LOCK_NAMESPACE, "key": key})
 
 
+def _oriented(rows) -> tuple[float | None, list[tuple[float, float, float, float]]]:
+    """The anomaly's heading and each detection's (start_lat, start_lon, end_lat, end_lon)
+    turned to it: a detection travelling the other way (more than 90 degrees from the
+    first detection that knew its heading: a speed bump's across both directions) has its
+    start and end swapped and its heading turned round, so that the extents add up."""
+    ordered = sorted(rows, key=lambda r: r.id or 0)
+    ref = next((r.heading_deg for r in ordered if r.heading_deg is not None), None)
+    headings, weights, ends = [], [], []
+    for r in rows:
+        (sla, slo), (ela, elo) = start_of(r), end_of(r)
+        se = (sla, slo, ela, elo)
+        h = r.heading_deg
+        if h is not None and ref is not None and geo.heading_difference_deg(h, ref) > 90.0:
+            se, h = (ela, elo, sla, slo), (h + 180.0) % 360.0
+        if h is not None:
+            headings.append(h)
+            weights.append(1.0 / r.accuracy_m ** 2)
+        ends.append(se)
+    return geo.mean_heading_deg(headings, weights), ends
+
+
 def refresh_anomaly(session: Session, anomaly: Anomaly) -> bool:
     """Recompute an anomaly from its detections; delete it when none is left (returns False)."""
     rows = repository.detections_of(session, anomaly.id)
@@ -139,6 +210,10 @@ def refresh_anomaly(session: Session, anomaly: Anomaly) -> bool:
     w = np.array([1.0 / r.accuracy_m ** 2 for r in rows])
     anomaly.lat = float(np.sum(w * [r.lat for r in rows]) / w.sum())
     anomaly.lon = float(np.sum(w * [r.lon for r in rows]) / w.sum())
+    anomaly.heading_deg, ends = _oriented(rows)
+    e = np.array(ends, float)
+    anomaly.start_lat, anomaly.start_lon, anomaly.end_lat, anomaly.end_lon = (
+        float(v) for v in (w @ e) / w.sum())
     anomaly.accuracy_m = float(1.0 / math.sqrt(w.sum()))
     anomaly.detection_accuracy_m = float(np.sqrt(np.mean([r.accuracy_m ** 2 for r in rows])))
     resolved = [r for r in rows if r.height_resolved]
@@ -197,11 +272,16 @@ def merge_trip_detections(
         box = geo.box_around(s.lat, s.lon, settings.merge_radius_max_m)
         best, best_d = None, math.inf
         for a in repository.candidates(session, box, s.type):
+            if not same_way(s.type, s.heading_deg, a.heading_deg):
+                continue
             d = geo.distance_m(s.lat, s.lon, a.lat, a.lon)
             if d <= merge_radius_m(s.accuracy_m, a.detection_accuracy_m, settings) and d < best_d:
                 best, best_d = a, d
+        (start_lat, start_lon), (end_lat, end_lon) = s.start, s.end
         if best is None:
-            best = Anomaly(type=s.type, lat=s.lat, lon=s.lon, accuracy_m=s.accuracy_m,
+            best = Anomaly(type=s.type, lat=s.lat, lon=s.lon, start_lat=start_lat,
+                           start_lon=start_lon, end_lat=end_lat, end_lon=end_lon,
+                           heading_deg=s.heading_deg, accuracy_m=s.accuracy_m,
                            detection_accuracy_m=s.accuracy_m, height_m=s.height_m,
                            length_m=s.length_m, confidence=s.confidence,
                            severity_mps2=s.severity_mps2, height_resolved=s.height_resolved,
@@ -210,8 +290,10 @@ def merge_trip_detections(
             session.flush()
         session.add(Detection(
             trip_id=trip_id, seq=s.seq, anomaly_id=best.id, device_id=device_id, type=s.type,
-            lat=s.lat, lon=s.lon, accuracy_m=s.accuracy_m, height_m=s.height_m,
-            length_m=s.length_m, confidence=s.confidence, speed_mps=s.speed_mps, seen_at=s.seen_at,
+            lat=s.lat, lon=s.lon, start_lat=start_lat, start_lon=start_lon, end_lat=end_lat,
+            end_lon=end_lon, heading_deg=s.heading_deg, accuracy_m=s.accuracy_m,
+            height_m=s.height_m, length_m=s.length_m, confidence=s.confidence,
+            speed_mps=s.speed_mps, seen_at=s.seen_at,
             severity_mps2=s.severity_mps2, height_resolved=s.height_resolved,
             detected_by=s.detected_by,
         ))

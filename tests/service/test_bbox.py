@@ -134,9 +134,12 @@ def test_the_spatial_index_follows_updates_and_deletes(session):
                               min_observations=None, limit=10, offset=0)
     assert [r.id for r in rows] == [a.id]
     if not sqlite:
-        x, y = session.execute(text("SELECT ST_X(geom), ST_Y(geom) FROM anomalies WHERE id = :i"),
-                               {"i": a.id}).one()
-        np.testing.assert_allclose([x, y], [18.4, -33.9])
+        # a row without an extent stands at its centre: both ends of its line are there
+        x, y, x1, y1 = session.execute(text(
+            "SELECT ST_X(ST_StartPoint(geom)), ST_Y(ST_StartPoint(geom)), "
+            "ST_X(ST_EndPoint(geom)), ST_Y(ST_EndPoint(geom)) FROM anomalies WHERE id = :i"),
+            {"i": a.id}).one()
+        np.testing.assert_allclose([x, y, x1, y1], [18.4, -33.9, 18.4, -33.9])
     session.delete(a)
     session.flush()
     rows, _ = query_anomalies(session=session, bbox=(18.3, -34.0, 18.5, -33.8), type_=None,

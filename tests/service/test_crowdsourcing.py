@@ -117,7 +117,7 @@ def test_every_trip_is_done(crowd):
 
 def test_known_features_come_back_merged_where_they_are(crowd, road):
     _, client, _, _ = crowd
-    features = _all_features(client, _bbox(road))
+    features = _all_features(client, _bbox(road), geometry="point")
     truth = feature_positions(road)
     for f, lat, lon in truth:
         same = [a for a in features if a["properties"]["type"] == f.type]
@@ -143,10 +143,33 @@ def test_known_features_come_back_merged_where_they_are(crowd, road):
                        if f.type == a["properties"]["type"]) < 6.0, a
 
 
+def test_anomalies_are_segments_of_road_around_their_centres(crowd, road):
+    """By default each feature is the LineString of its extent: as long as the feature
+    along the road (within the GPS's few metres), with its centre between start and end,
+    and its heading the road's direction there."""
+    _, client, _, _ = crowd
+    bbox = _bbox(road)
+    lines = {f["id"]: f for f in _all_features(client, bbox, limit=100)}
+    points = {f["id"]: f for f in _all_features(client, bbox, limit=100, geometry="point")}
+    assert lines.keys() == points.keys()
+    for i, f in lines.items():
+        assert f["geometry"]["type"] == "LineString"
+        (lon0, lat0), (lon1, lat1) = f["geometry"]["coordinates"]
+        lon_c, lat_c = points[i]["geometry"]["coordinates"]
+        p = f["properties"]
+        span = distance_m(lat0, lon0, lat1, lon1)
+        assert span <= p["length_m"] + 3.0, (span, p)
+        assert distance_m(lat0, lon0, lat_c, lon_c) <= span + 1.0
+        assert distance_m(lat1, lon1, lat_c, lon_c) <= span + 1.0
+        assert p["heading_deg"] is not None
+        assert 0.0 <= p["heading_deg"] < 360.0
+
+
 def test_filters_and_single_feature(crowd, road):
     _, client, _, _ = crowd
     bbox = _bbox(road)
     strong = _all_features(client, bbox, limit=100, min_observations=N_TRIPS - 1)
+    assert all(a["geometry"]["type"] == "LineString" for a in strong)
     assert len(strong) >= len(road.features)
     potholes = _all_features(client, bbox, limit=100, type="pothole")
     assert all(a["properties"]["type"] == "pothole" for a in potholes)
@@ -159,7 +182,7 @@ def test_filters_and_single_feature(crowd, road):
 
 def test_nothing_is_published_near_where_trips_start_and_end(crowd, road):
     _, client, _, results = crowd
-    features = _all_features(client, _bbox(road), limit=1000)
+    features = _all_features(client, _bbox(road), limit=1000, geometry="point")
     ends = []
     for d, _ in results:
         g = d.recording.gps

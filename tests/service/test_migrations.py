@@ -79,18 +79,24 @@ _NEW_COLUMNS = {("detections", "severity_mps2"), ("detections", "height_resolved
 #: Columns that later revisions add (0003: the job lease), absent at 0002.
 _LATER_COLUMNS = {("trips", "lease_expires_at"), ("trips", "lease_owner"), ("trips", "retry_at"),
                   ("devices", "revoked_at"), ("trips", "anomaly_count"),
-                  ("trip_uploads", "dropped_at")}
+                  ("trip_uploads", "dropped_at"),
+                  # 0007: segments and repaired potholes
+                  *{(table, column) for table in ("anomalies", "detections")
+                    for column in ("start_lat", "start_lon", "end_lat", "end_lon", "heading_deg")},
+                  ("anomalies", "status"), ("anomalies", "misses"), ("anomalies", "last_missed")}
 #: Indexes that later revisions add (0005: a device's trips, the uploads still kept).
 _LATER_INDEXES = {"ix_trips_device_id_uploaded_at", "ix_trip_uploads_kept"}
 #: Tables that later revisions add (0004: agency keys), absent at 0002.
-_LATER_TABLES = {"agency_keys"}
+_LATER_TABLES = {"agency_keys", "anomaly_misses", "roughness_stretches",
+                 "roughness_observations"}
 
 
 def _but_later_columns(diffs: list) -> list:
     return [d for d in diffs
             if not (d[0] == "add_column" and (d[2], d[3].name) in _LATER_COLUMNS)
             and not (d[0] == "add_table" and d[1].name in _LATER_TABLES)
-            and not (d[0] == "add_index" and d[1].name in _LATER_INDEXES)]
+            and not (d[0] == "add_index" and (d[1].name in _LATER_INDEXES
+                                              or d[1].table.name in _LATER_TABLES))]
 
 
 def _rows_at_0001(conn) -> None:
