@@ -26,6 +26,7 @@ from app.core.middleware import AllowedHosts, BodySizeLimit
 from app.core.runtime import Runtime
 from app.devices.endpoints import router as devices_router
 from app.importers.native import NativeTrip
+from app.roughness.endpoints import router as roughness_router
 from app.run import job_runners, migrate
 from app.trips.endpoints import router as trips_router
 from app.vehicles.endpoints import router as vehicles_router
@@ -124,6 +125,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(trips_router)
     app.include_router(vehicles_router)
     app.include_router(anomalies_router)
+    app.include_router(roughness_router)
     install_docs(app)
 
     def openapi() -> dict:

@@ -3,11 +3,10 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Path, Query, Request
-from fastapi.responses import JSONResponse
-from starlette.datastructures import URL
 
 from app.agencies.deps import READER_UNAUTHORIZED, CurrentAgency, OptionalDevice
 from app.anomalies import service
+from app.anomalies.listing import GEOJSON, GeoJSONResponse, collection, own_url, reader_scope
 from app.anomalies.schemas import (
     AnomalyCollection,
     AnomalyFeature,
@@ -15,9 +14,10 @@ from app.anomalies.schemas import (
     GeometryKind,
     feature,
 )
-from app.core.config import Settings
 from app.core.deps import SessionDep, SettingsDep
-from app.core.errors import Unauthorized, error_response
+from app.core.errors import error_response
+
+__all__ = ["GEOJSON", "GeoJSONResponse", "own_url", "router"]
 
 #: Both credentials are optional on the anomaly routes (OpenAPI says so with an empty
 #: requirement): without either, the published anomalies.
@@ -28,27 +28,6 @@ GEOMETRY_QUERY = Query(description="line (the default): each feature is the Line
                        "point: its centre")
 
 router = APIRouter(prefix="/v1/anomalies", tags=["anomalies"])
-GEOJSON = "application/geo+json"
-
-
-class GeoJSONResponse(JSONResponse):
-    """JSON as GeoJSON (RFC 7946): the answers and the OpenAPI document say application/geo+json."""
-
-    media_type = GEOJSON
-
-
-def own_url(request: Request, settings: Settings) -> URL:
-    """The request's URL for links in the answer: under PAVETRACE_PUBLIC_BASE_URL when it is
-    set, else relative (``/v1/anomalies?...``); never from the request's Host header, which
-    the client chooses."""
-    path = request.url.path
-    query = request.url.query
-    if settings.public_base_url is None:
-        return URL(path=path, query=query)
-    root = request.scope.get("root_path", "")
-    if root and path.startswith(root):
-        path = path[len(root):]
-    return URL(settings.public_base_url + path + (f"?{query}" if query else ""))
 
 
 @router.get("", response_model=AnomalyCollection, response_class=GeoJSONResponse,
@@ -80,23 +59,14 @@ def list_anomalies(
     saw it (``min_observations`` still applies); ``mine=true`` with a device's token shows
     only those that device's trips fed, however few devices saw them."""
     box = service.parse_bbox(bbox, settings)
-    if mine and device is None:
-        raise Unauthorized("mine=true shows the anomalies your device's trips fed: send the "
-                           "device's token as Authorization: Bearer.")
-    min_devices = None if (mine or agency) else service.publish_floor(settings)
+    min_devices, fed_by = reader_scope(settings, agency=agency, device=device, mine=mine,
+                                       what="anomalies")
     rows, matched = service.query_anomalies(session=session, bbox=box, type_=type,
                                             min_observations=min_observations,
-                                            min_devices=min_devices,
-                                            fed_by=device.id if mine else None,
+                                            min_devices=min_devices, fed_by=fed_by,
                                             limit=limit, offset=offset)
-    here = own_url(request, settings)
-    links = [{"href": str(here), "rel": "self", "type": GEOJSON}]
-    if offset + len(rows) < matched:
-        nxt = here.include_query_params(offset=offset + len(rows), limit=limit)
-        links.append({"href": str(nxt), "rel": "next", "type": GEOJSON})
-    body = {"type": "FeatureCollection", "features": [feature(a, geometry) for a in rows],
-            "numberMatched": matched, "numberReturned": len(rows), "links": links}
-    return GeoJSONResponse(body)
+    return collection(request, settings, [feature(a, geometry) for a in rows],
+                      matched=matched, offset=offset, limit=limit)
 
 
 @router.get("/{anomaly_id}", response_model=AnomalyFeature, response_class=GeoJSONResponse,

@@ -40,6 +40,7 @@ median over the detections that measured one, None when none did.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
@@ -110,26 +111,48 @@ def _finite(x: float | None, default: float) -> float:
     return float(x) if x is not None and math.isfinite(x) else default
 
 
+@dataclass(frozen=True)
+class TripEnds:
+    """Where a trip starts and ends, for the privacy margin: nothing within
+    ``margin_m`` of either, along the road or in a straight line from the first or last fix,
+    is published (a trip starts and ends where someone lives or works)."""
+
+    d_start: float
+    d_end: float
+    ends: tuple[tuple[float, float], ...]
+    margin_m: float
+
+    def private(self, start_m: float, end_m: float, lat: float, lon: float) -> bool:
+        """Whether the part of the trip from ``start_m`` to ``end_m`` (around lat, lon) lies
+        within the margin of the trip's start or end."""
+        if start_m - self.d_start < self.margin_m or self.d_end - end_m < self.margin_m:
+            return True
+        return any(geo.distance_m(lat, lon, la, lo) < self.margin_m for la, lo in self.ends)
+
+
+def trip_ends(result: TripResult, settings: Settings) -> TripEnds:
+    lat, lon = result.profile.lat, result.profile.lon
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    ends = ((float(lat[ok][0]), float(lon[ok][0])), (float(lat[ok][-1]), float(lon[ok][-1]))) \
+        if ok.any() else ()
+    d = result.profile.distance_m
+    return TripEnds(d_start=float(d[0]) if d.size else 0.0,
+                    d_end=float(d[-1]) if d.size else result.distance_m,
+                    ends=ends, margin_m=settings.privacy_margin_m)
+
+
 def sightings_from_result(
     result: TripResult, *, settings: Settings, start_time: datetime, t0: float
 ) -> list[Sighting]:
     """The trip's detections that may be published: not within ``privacy_margin_m`` of the
     trip's start or end, along the road or in a straight line from its first or last fix."""
-    margin = settings.privacy_margin_m
-    lat, lon = result.profile.lat, result.profile.lon
-    ok = np.isfinite(lat) & np.isfinite(lon)
-    ends = [(float(lat[ok][0]), float(lon[ok][0])), (float(lat[ok][-1]), float(lon[ok][-1]))] \
-        if ok.any() else []
-    d = result.profile.distance_m
-    d_start = float(d[0]) if d.size else 0.0
-    d_end = float(d[-1]) if d.size else result.distance_m
+    ends = trip_ends(result, settings)
+    d, lat, lon = result.profile.distance_m, result.profile.lat, result.profile.lon
     out = []
     for seq, a in enumerate(result.anomalies):
         if not (math.isfinite(a.lat) and math.isfinite(a.lon)):
             continue
-        if a.start_m - d_start < margin or d_end - a.end_m < margin:
-            continue
-        if any(geo.distance_m(a.lat, a.lon, la, lo) < margin for la, lo in ends):
+        if ends.private(a.start_m, a.end_m, a.lat, a.lon):
             continue
         extent = {}
         if all(math.isfinite(v) for v in (a.start_lat, a.start_lon, a.end_lat, a.end_lon)):
@@ -164,20 +187,28 @@ def merge_radius_m(accuracy_a: float, accuracy_b: float, settings: Settings) -> 
     return min(settings.merge_radius_max_m, max(settings.merge_radius_min_m, r))
 
 
-def _lock_cells(session: Session, sightings: list[Sighting], settings: Settings) -> None:
-    """On PostgreSQL, take transaction advisory locks on the grid cells the merge may touch,
-    in one sorted order (no deadlock), so that two workers never merge at one place at once."""
-    if session.get_bind().dialect.name != "postgresql" or not sightings:
+def lock_cells(session: Session, positions: Iterable[tuple[float, float]], radius_m: float,
+               namespace: int) -> None:
+    """On PostgreSQL, take transaction advisory locks (in ``namespace``) on the grid cells
+    within ``radius_m`` of the positions (lat, lon), in one sorted order (no deadlock), so
+    that two workers never merge at one place at once."""
+    if session.get_bind().dialect.name != "postgresql":
         return
     cells = set()
-    for s in sightings:
-        lo0, la0, lo1, la1 = geo.box_around(s.lat, s.lon, settings.merge_radius_max_m)
+    for lat, lon in positions:
+        lo0, la0, lo1, la1 = geo.box_around(lat, lon, radius_m)
         for i in range(math.floor(la0 / LOCK_CELL_DEG), math.floor(la1 / LOCK_CELL_DEG) + 1):
             for j in range(math.floor(lo0 / LOCK_CELL_DEG), math.floor(lo1 / LOCK_CELL_DEG) + 1):
                 cells.add((i + 9000) * 36001 + (j + 18000))
     for key in sorted(cells):
         session.execute(text("SELECT pg_advisory_xact_lock(:ns, :key)"),
-                        {"ns": _LOCK_NAMESPACE, "key": key})
+                        {"ns": namespace, "key": key})
+
+
+def _lock_cells(session: Session, sightings: Iterable, settings: Settings) -> None:
+    """The advisory locks of a merge of ``sightings`` (anything with lat and lon)."""
+    lock_cells(session, [(s.lat, s.lon) for s in sightings], settings.merge_radius_max_m,
+               _LOCK_NAMESPACE)
 
 
 def _oriented(rows) -> tuple[float | None, list[tuple[float, float, float, float]]]:

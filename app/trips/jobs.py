@@ -61,6 +61,7 @@ from app.core.db import as_utc, database_now
 from app.core.errors import ServiceError
 from app.engine.recording import Recording, RecordingError
 from app.engine.results import TripResult
+from app.roughness import service as roughness_service
 from app.trips import repository
 from app.trips.decoding import UNIX_EPOCH_FLOOR, decode_upload
 from app.trips.models import Trip, TripProfile, TripStatus, TripUpload
@@ -448,11 +449,11 @@ def store_result(
     recording: Recording, result: TripResult,
 ) -> bool:
     """Store a trip's result in one transaction: its JSON and profile, the vehicle's estimate,
-    and its detections merged into the anomalies. The transaction starts with the UPDATE
-    that holds the lease of ``claim`` (the attempt number of the worker's lease) and makes
-    the trip done (see :func:`app.trips.jobs.hold_for_result`): False, and nothing written,
-    when the claim no longer holds it (the sweep took the trip back, or another worker has
-    it)."""
+    its detections merged into the anomalies and its stretches' IRI into the roughness. The
+    transaction starts with the UPDATE that holds the lease of ``claim`` (the attempt number
+    of the worker's lease) and makes the trip done (see
+    :func:`app.trips.jobs.hold_for_result`): False, and nothing written, when the claim no
+    longer holds it (the sweep took the trip back, or another worker has it)."""
     if not hold_for_result(session, trip_id, claim):
         return False
     trip = repository.lock(session, trip_id)
@@ -464,6 +465,10 @@ def store_result(
     anomalies_service.merge_trip_detections(session=session, trip_id=trip.id,
                                             device_id=trip.device_id, sightings=sightings,
                                             settings=settings)
+    roughness_service.merge_trip_roughness(
+        session=session, trip_id=trip.id, device_id=trip.device_id,
+        stretches=roughness_service.stretches_from_result(
+            result, settings=settings, start_time=start_time, t0=t0))
     if trip.vehicle_id is not None:
         vehicles_service.record_estimate(session=session, vehicle_id=trip.vehicle_id,
                                          trip_id=trip.id, parameters=result.vehicle)

@@ -23,6 +23,7 @@ from app.core.db import as_utc
 from app.core.errors import Conflict, NotFound
 from app.core.jobs import PROCESS_TRIP, enqueue
 from app.devices.models import Device
+from app.roughness import service as roughness_service
 from app.trips import repository
 from app.trips.decoding import Upload
 from app.trips.models import Trip, TripProfile, TripStatus, TripUpload
@@ -143,8 +144,9 @@ def list_trips(*, session: Session, device: Device, limit: int,
 
 def delete_trip(*, session: Session, settings: Settings, device: Device, trip_id: str) -> None:
     """Delete the device's trip (404 for anyone else's): its upload, profile and result go,
-    its detections leave the anomalies they fed (each recomputed from the detections left;
-    one left with none is deleted), and its estimate leaves its vehicle's median.
+    its detections leave the anomalies they fed and its stretches the roughness they fed
+    (each recomputed from what is left; one left with none is deleted), and its estimate
+    leaves its vehicle's median.
 
     The trip's row is locked first. A worker storing the trip's result holds that lock from
     its first UPDATE (:func:`app.trips.jobs.hold_for_result`) to its commit, so the delete
@@ -159,13 +161,14 @@ def delete_trip(*, session: Session, settings: Settings, device: Device, trip_id
     anomalies_service._lock_cells(session, list(detections), settings)
     touched = anomalies_service.remove_trip_detections(session=session, trip_id=trip.id)
     anomalies_service.drop_empty(session, touched)
+    stretches = roughness_service.delete_trip_roughness(session=session, trip_id=trip.id)
     if trip.vehicle_id is not None:
         vehicles_service.forget_trip(session=session, vehicle_id=trip.vehicle_id,
                                      trip_id=trip.id)
     repository.delete_trip_rows(session, trip.id)
     session.flush()
-    log.info("trip %s of device %s deleted; %d anomalies it fed recomputed", trip.id,
-             device.id, len(touched))
+    log.info("trip %s of device %s deleted; %d anomalies and %d roughness stretches it fed "
+             "recomputed", trip.id, device.id, len(touched), len(stretches))
 
 
 def read_profile(*, session: Session, device: Device, trip_id: str) -> ProfileOut:

@@ -117,6 +117,79 @@ def _geom(kind: str, expr: str) -> None:
     op.create_index("ix_anomalies_geom", "anomalies", ["geom"], postgresql_using="gist")
 
 
+def _stretch_columns() -> list:
+    return [sa.Column(name, sa.Float(), nullable=False)
+            for name in ("lat", "lon", *_EXTENT, "heading_deg", "length_m", "iri_m_per_km")]
+
+
+def _roughness() -> None:
+    """The roughness layer: stretches of road and each trip's observations of them, with the
+    stretches' spatial index (PostGIS LineString and GiST; SQLite R*Tree of box and
+    devices, kept by triggers)."""
+    op.create_table(
+        "roughness_stretches",
+        sa.Column("id", sa.Integer(), autoincrement=True, nullable=False),
+        *_stretch_columns(),
+        sa.Column("spread_m_per_km", sa.Float(), nullable=False),
+        sa.Column("observations", sa.Integer(), nullable=False),
+        sa.Column("devices", sa.Integer(), nullable=False),
+        sa.Column("first_seen", sa.DateTime(timezone=True), nullable=False),
+        sa.Column("last_seen", sa.DateTime(timezone=True), nullable=False),
+        sa.Column("updated_at", sa.DateTime(timezone=True), nullable=False),
+        sa.PrimaryKeyConstraint("id", name="pk_roughness_stretches"),
+    )
+    op.create_table(
+        "roughness_observations",
+        sa.Column("id", sa.Integer(), autoincrement=True, nullable=False),
+        sa.Column("trip_id", sa.String(36), nullable=False),
+        sa.Column("seq", sa.Integer(), nullable=False),
+        sa.Column("stretch_id", sa.Integer(), nullable=False),
+        sa.Column("device_id", sa.String(36), nullable=False),
+        *_stretch_columns(),
+        sa.Column("coverage", sa.Float(), nullable=False),
+        sa.Column("seen_at", sa.DateTime(timezone=True), nullable=False),
+        sa.ForeignKeyConstraint(["trip_id"], ["trips.id"],
+                                name="fk_roughness_observations_trip_id_trips",
+                                ondelete="CASCADE"),
+        sa.ForeignKeyConstraint(["stretch_id"], ["roughness_stretches.id"],
+                                name="fk_roughness_observations_stretch_id_roughness_stretches",
+                                ondelete="CASCADE"),
+        sa.PrimaryKeyConstraint("id", name="pk_roughness_observations"),
+        sa.UniqueConstraint("trip_id", "seq", name="uq_roughness_observations_trip_id_seq"),
+    )
+    op.create_index("ix_roughness_observations_stretch_id", "roughness_observations",
+                    ["stretch_id"])
+    op.create_index("ix_roughness_observations_device_id", "roughness_observations",
+                    ["device_id"])
+    dialect = op.get_bind().dialect.name
+    if dialect == "postgresql":
+        op.add_column("roughness_stretches", sa.Column(
+            "geom", Geometry("LINESTRING", srid=4326, spatial_index=False),
+            sa.Computed("ST_SetSRID(ST_MakeLine(ST_MakePoint(start_lon, start_lat), "
+                        "ST_MakePoint(end_lon, end_lat)), 4326)", persisted=True),
+            nullable=False))
+        op.create_index("ix_roughness_stretches_geom", "roughness_stretches", ["geom"],
+                        postgresql_using="gist")
+    elif dialect == "sqlite":
+        cols = "id, min_lon, max_lon, min_lat, max_lat, min_devices, max_devices"
+
+        def values(row: str) -> str:
+            lon = f"{row}.start_lon, {row}.end_lon"
+            lat = f"{row}.start_lat, {row}.end_lat"
+            return (f"{row}.id, {_e7(f'min({lon})')}, {_e7(f'max({lon})')}, "
+                    f"{_e7(f'min({lat})')}, {_e7(f'max({lat})')}, {row}.devices, {row}.devices")
+
+        op.execute(f"CREATE VIRTUAL TABLE roughness_rtree USING rtree_i32({cols})")
+        op.execute("CREATE TRIGGER roughness_rtree_insert AFTER INSERT ON roughness_stretches "
+                   f"BEGIN INSERT INTO roughness_rtree ({cols}) VALUES ({values('new')}); END")
+        op.execute("CREATE TRIGGER roughness_rtree_update AFTER UPDATE OF start_lat, "
+                   "start_lon, end_lat, end_lon, devices ON roughness_stretches BEGIN "
+                   f"INSERT OR REPLACE INTO roughness_rtree ({cols}) VALUES ({values('new')});"
+                   " END")
+        op.execute("CREATE TRIGGER roughness_rtree_delete AFTER DELETE ON roughness_stretches "
+                   "BEGIN DELETE FROM roughness_rtree WHERE id = old.id; END")
+
+
 def upgrade() -> None:
     dialect = op.get_bind().dialect.name
     for table in ("anomalies", "detections"):
@@ -150,10 +223,18 @@ def upgrade() -> None:
         _geom("LINESTRING", _line_expr())
     elif dialect == "sqlite":
         _segment_rtree()
+    _roughness()
 
 
 def downgrade() -> None:
     dialect = op.get_bind().dialect.name
+    if dialect == "sqlite":
+        for name in ("roughness_rtree_insert", "roughness_rtree_update",
+                     "roughness_rtree_delete"):
+            op.execute(f"DROP TRIGGER IF EXISTS {name}")
+        op.execute("DROP TABLE IF EXISTS roughness_rtree")
+    op.drop_table("roughness_observations")
+    op.drop_table("roughness_stretches")
     if dialect == "postgresql":
         _geom("POINT", "ST_SetSRID(ST_MakePoint(lon, lat), 4326)")
     elif dialect == "sqlite":

@@ -165,6 +165,33 @@ def test_anomalies_are_segments_of_road_around_their_centres(crowd, road):
         assert 0.0 <= p["heading_deg"] < 360.0
 
 
+def test_the_roads_roughness_comes_back_merged_across_trips_and_devices(crowd, road):
+    """Every trip's trusted 100 m stretches merge per stretch of road: the public layer holds
+    the stretches beyond the private 200 m, each covered by trips of every car, its IRI
+    between the trips' own values there."""
+    _, client, _, results = crowd
+    box = ",".join(f"{v:.6f}" for v in _bbox(road))
+    r = client.get(f"/v1/roughness?bbox={box}&geometry=point&limit=100")
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"].startswith("application/geo+json")
+    stretches = r.json()["features"]
+    lines = {f["id"]: f for f in client.get(f"/v1/roughness?bbox={box}&limit=100").json()[
+        "features"]}
+    assert 4 <= len(stretches) <= 6  # 200-800 m of a 1 km road, in 100 m stretches
+    for f in stretches:
+        p = f["properties"]
+        lon, lat = f["geometry"]["coordinates"]
+        (lon0, lat0), (lon1, lat1) = lines[f["id"]]["geometry"]["coordinates"]
+        assert distance_m(lat0, lon0, lat1, lon1) == pytest.approx(100.0, abs=15.0)
+        assert p["devices"] == N_CARS, p
+        assert p["observations"] >= N_TRIPS - 1, p
+        own = [s["iri_m_per_km"] for _, trip in results for s in trip["roughness"]
+               if s["coverage"] >= 0.8 and distance_m(lat, lon, s["lat"], s["lon"]) < 50.0]
+        assert len(own) >= p["observations"]
+        assert min(own) <= p["iri_m_per_km"] <= max(own), (p, own)
+        assert 0.0 <= p["spread"] <= max(own) - min(own)
+
+
 def test_filters_and_single_feature(crowd, road):
     _, client, _, _ = crowd
     bbox = _bbox(road)

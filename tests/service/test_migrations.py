@@ -22,7 +22,7 @@ def _differences(url: str) -> list:
         diffs = compare_metadata(MigrationContext.configure(conn), Base.metadata)
     engine.dispose()
     # what the models do not map on purpose: PostGIS's geom and tables, SQLite's R*Tree
-    ignored = ("geom", "anomalies_rtree", "spatial_ref_sys")
+    ignored = ("geom", "anomalies_rtree", "roughness_rtree", "spatial_ref_sys")
     return [d for d in diffs if not any(name in repr(d) for name in ignored)]
 
 

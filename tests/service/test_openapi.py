@@ -35,6 +35,7 @@ from app.anomalies.models import Anomaly
 from app.core.config import Settings
 from app.importers.native import from_recording
 from app.main import create_app
+from app.roughness.models import RoughnessStretch
 from app.simulator import paper_recording, paper_road
 
 from .builders import parked_recording
@@ -87,6 +88,25 @@ def _anomalies(client) -> tuple[int, int]:
         s.execute(insert(Anomaly), [row, lone])
         ids = list(s.scalars(select(Anomaly.id).where(Anomaly.lon == LIMA[1])
                              .order_by(Anomaly.lat)))
+        s.commit()
+    return ids[0], ids[1]
+
+
+def _stretches(client) -> tuple[int, int]:
+    """In LIMA's box, a published roughness stretch (two devices) and one seen by one device."""
+    seen = datetime(2026, 1, 2, 3, 4, 5, tzinfo=UTC)
+    row = {"lat": LIMA[0], "lon": LIMA[1], "start_lat": LIMA[0] - 4.5e-4, "start_lon": LIMA[1],
+           "end_lat": LIMA[0] + 4.5e-4, "end_lon": LIMA[1], "heading_deg": 0.0,
+           "length_m": 100.0, "iri_m_per_km": 2.5, "spread_m_per_km": 0.3,
+           "observations": 2, "devices": 2, "first_seen": seen, "last_seen": seen,
+           "updated_at": seen}
+    lone = {**row, "lon": LIMA[1] + 1e-3, "start_lon": LIMA[1] + 1e-3,
+            "end_lon": LIMA[1] + 1e-3, "observations": 1, "devices": 1}
+    with client.app.state.runtime.session_factory() as s:
+        s.execute(delete(RoughnessStretch).where(RoughnessStretch.lat == LIMA[0]))
+        s.execute(insert(RoughnessStretch), [row, lone])
+        ids = list(s.scalars(select(RoughnessStretch.id).where(RoughnessStretch.lat == LIMA[0])
+                             .order_by(RoughnessStretch.lon)))
         s.commit()
     return ids[0], ids[1]
 
@@ -201,6 +221,25 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
     call("GET", f"/v1/anomalies/{lone_id}", headers={"X-API-Key": "not-a-key"})
     call("GET", "/v1/anomalies/987654321")
     call("GET", "/v1/anomalies/abc")
+    call("GET", f"/v1/anomalies/{anomaly_id}?geometry=point")
+
+    # roughness: as the anomalies
+    stretch_id, lone_stretch = _stretches(client)
+    call("GET", f"/v1/roughness?bbox={BOX}&limit=1")
+    assert answers[-1].json()["numberMatched"] == 1  # the lone one is not published
+    call("GET", f"/v1/roughness?bbox={BOX}&limit=1&geometry=point", headers=agency)
+    assert answers[-1].json()["numberMatched"] == 2
+    call("GET", f"/v1/roughness?bbox={BOX}&mine=true", headers=phone.headers)
+    call("GET", f"/v1/roughness?bbox={BOX}&mine=true")
+    call("GET", f"/v1/roughness?bbox={BOX}", headers={"X-API-Key": "not-a-key"})
+    call("GET", "/v1/roughness?bbox=7,45,6,46")
+    call("GET", f"/v1/roughness?bbox={BOX}&limit=0&geometry=curve")
+    call("GET", f"/v1/roughness/{stretch_id}")
+    call("GET", f"/v1/roughness/{lone_stretch}")
+    assert answers[-1].status_code == 404
+    call("GET", f"/v1/roughness/{lone_stretch}", headers=agency)
+    call("GET", f"/v1/roughness/{lone_stretch}", headers={"X-API-Key": "not-a-key"})
+    call("GET", "/v1/roughness/abc")
 
     # a device's trips: listed (200, with a next link), 401, 422; deleted (204), 401, 404, 422
     call("GET", "/v1/trips?limit=1", headers=phone.headers)

@@ -1,0 +1,81 @@
+"""Roughness: the IRI of stretches of road merged across trips, queried by bounding box as the
+anomalies are (the same publishing rule, paging and geometry)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Query, Request
+
+from app.agencies.deps import READER_UNAUTHORIZED, CurrentAgency, OptionalDevice
+from app.anomalies.endpoints import ANONYMOUS_TOO, GEOMETRY_QUERY
+from app.anomalies.listing import GeoJSONResponse, collection, reader_scope
+from app.anomalies.schemas import GeometryKind
+from app.anomalies.service import parse_bbox, publish_floor
+from app.core.deps import SessionDep, SettingsDep
+from app.core.errors import error_response
+from app.roughness import service
+from app.roughness.schemas import RoughnessCollection, RoughnessFeature, feature
+
+router = APIRouter(prefix="/v1/roughness", tags=["roughness"])
+
+
+@router.get("", response_model=RoughnessCollection, response_class=GeoJSONResponse,
+            openapi_extra=ANONYMOUS_TOO,
+            responses={**READER_UNAUTHORIZED,
+                       422: error_response("A query parameter is wrong (bbox, limit, offset, "
+                                           "min_observations, mine, geometry)")})
+def list_roughness(
+    request: Request,
+    session: SessionDep,
+    settings: SettingsDep,
+    agency: CurrentAgency,
+    device: OptionalDevice,
+    bbox: Annotated[str, Query(description="minLon,minLat,maxLon,maxLat (WGS 84)",
+                               max_length=200)],
+    min_observations: Annotated[int | None, Query(ge=1, le=1_000_000)] = None,
+    mine: Annotated[bool, Query(
+        description="Only the stretches this device's trips fed, published or not (needs "
+        "the device's Authorization: Bearer token)")] = False,
+    limit: Annotated[int, Query(ge=1, le=10_000)] = 100,
+    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+    geometry: Annotated[GeometryKind, GEOMETRY_QUERY] = "line",
+) -> GeoJSONResponse:
+    """The roughness of the stretches of road in a bounding box, as a GeoJSON
+    FeatureCollection of LineStrings, each with its IRI (the median of its trips'), the
+    number of trips and their spread.
+
+    Published as the anomalies are: to anyone the stretches covered by trips of at least
+    PAVETRACE_PUBLISH_MIN_DEVICES distinct devices (2); to an agency's X-API-Key every
+    stretch; with ``mine=true`` and a device's token only those its trips fed."""
+    box = parse_bbox(bbox, settings)
+    min_devices, fed_by = reader_scope(settings, agency=agency, device=device, mine=mine,
+                                       what="roughness stretches")
+    rows, matched = service.query_stretches(session=session, bbox=box,
+                                            min_observations=min_observations,
+                                            min_devices=min_devices, fed_by=fed_by,
+                                            limit=limit, offset=offset)
+    return collection(request, settings, [feature(s, geometry) for s in rows],
+                      matched=matched, offset=offset, limit=limit)
+
+
+@router.get("/{stretch_id}", response_model=RoughnessFeature, response_class=GeoJSONResponse,
+            openapi_extra=ANONYMOUS_TOO,
+            responses={**READER_UNAUTHORIZED,
+                       404: error_response("There is no such stretch, or it is not published "
+                                           "and neither an agency key nor a device whose trips "
+                                           "fed it asks"),
+                       422: error_response("stretch_id is not a whole number from 1 to 2^62, "
+                                           "or geometry is neither line nor point")})
+def read_stretch(
+    session: SessionDep, settings: SettingsDep, agency: CurrentAgency, device: OptionalDevice,
+    stretch_id: Annotated[int, Path(ge=1, le=2**62)],
+    geometry: Annotated[GeometryKind, GEOMETRY_QUERY] = "line",
+) -> GeoJSONResponse:
+    """One stretch of road as a GeoJSON Feature: a published one to anyone, any to an
+    agency's X-API-Key, and one its trips fed to a device's Authorization: Bearer token."""
+    stretch = service.get_stretch(
+        session=session, stretch_id=stretch_id,
+        min_devices=None if agency else publish_floor(settings),
+        device_id=device.id if device is not None else None)
+    return GeoJSONResponse(feature(stretch, geometry))
