@@ -8,7 +8,16 @@ their error, and two sightings of one feature are measured to be within
 2 sqrt(acc_1^2 + acc_2^2) of each other 99 % of the time), else it starts a new
 anomaly. An anomaly's position is the mean of its detections weighted by
 1/accuracy^2, its height and length the medians, its observations the distinct
-trips and its devices the distinct devices. A trip's detections are replaced as
+trips and its devices the distinct devices.
+
+An anomaly is a segment of road: its start and end are the weighted means of its
+detections' starts and ends (as its centre is of their centres), each detection turned to
+the anomaly's direction of travel first (a speed bump's detections from the other
+direction have start and end swapped), and its heading the weighted circular mean of
+theirs. A pothole lies in one lane: its detections merge only with an anomaly whose
+heading is within HEADING_TOLERANCE_DEG of theirs; a speed bump spans the road and merges
+across both directions. A detection or anomaly whose heading is not known (stored before
+segments were) merges either way. A trip's detections are replaced as
 a whole in one transaction, so processing a trip twice never counts it twice.
 
 Publishing: an anomaly is shown to anyone only once trips of at least
@@ -31,6 +40,7 @@ median over the detections that measured one, None when none did.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
@@ -40,10 +50,21 @@ from sqlalchemy.orm import Session
 
 from app.anomalies import geo, repository
 from app.anomalies.models import Anomaly, Detection
+from app.anomalies.schemas import end_of, start_of
 from app.core.config import Settings
 from app.core.db import utcnow
 from app.core.errors import InvalidInput, NotFound
 from app.engine.results import TripResult
+
+#: How far apart (degrees) the headings of a pothole's detections may be: potholes lie in
+#: one lane, so a detection merges only with one travelling the same way. Opposite lanes
+#: differ by 180 degrees; the chord heading (``geo.HEADING_BASE_M``) of two trips in one
+#: lane differs by a few degrees on a straight and by less than 45 where a street bends
+#: (a 20 m chord on a 25 m radius bend turns 45 degrees), so 45 keeps lanes apart and
+#: one lane's trips together.
+HEADING_TOLERANCE_DEG = 45.0
+#: Types that span the road and merge across both directions of travel.
+ACROSS_BOTH_DIRECTIONS = frozenset({"speed_bump"})
 
 #: Cell size of the advisory locks that keep concurrent merges apart (degrees).
 LOCK_CELL_DEG = 0.01
@@ -68,10 +89,56 @@ class Sighting:
     severity_mps2: float | None = None
     height_resolved: bool = True
     detected_by: str = "profile"
+    #: Its extent along the road (the centre when the engine gave none) and the trip's
+    #: direction of travel over it (None when the track does not tell).
+    start_lat: float | None = None
+    start_lon: float | None = None
+    end_lat: float | None = None
+    end_lon: float | None = None
+    heading_deg: float | None = None
+
+    @property
+    def start(self) -> tuple[float, float]:
+        return (self.lat, self.lon) if self.start_lat is None else (self.start_lat,
+                                                                    self.start_lon)
+
+    @property
+    def end(self) -> tuple[float, float]:
+        return (self.lat, self.lon) if self.end_lat is None else (self.end_lat, self.end_lon)
 
 
 def _finite(x: float | None, default: float) -> float:
     return float(x) if x is not None and math.isfinite(x) else default
+
+
+@dataclass(frozen=True)
+class TripEnds:
+    """Where a trip starts and ends, for the privacy margin: nothing within
+    ``margin_m`` of either, along the road or in a straight line from the first or last fix,
+    is published (a trip starts and ends where someone lives or works)."""
+
+    d_start: float
+    d_end: float
+    ends: tuple[tuple[float, float], ...]
+    margin_m: float
+
+    def private(self, start_m: float, end_m: float, lat: float, lon: float) -> bool:
+        """Whether the part of the trip from ``start_m`` to ``end_m`` (around lat, lon) lies
+        within the margin of the trip's start or end."""
+        if start_m - self.d_start < self.margin_m or self.d_end - end_m < self.margin_m:
+            return True
+        return any(geo.distance_m(lat, lon, la, lo) < self.margin_m for la, lo in self.ends)
+
+
+def trip_ends(result: TripResult, settings: Settings) -> TripEnds:
+    lat, lon = result.profile.lat, result.profile.lon
+    ok = np.isfinite(lat) & np.isfinite(lon)
+    ends = ((float(lat[ok][0]), float(lon[ok][0])), (float(lat[ok][-1]), float(lon[ok][-1]))) \
+        if ok.any() else ()
+    d = result.profile.distance_m
+    return TripEnds(d_start=float(d[0]) if d.size else 0.0,
+                    d_end=float(d[-1]) if d.size else result.distance_m,
+                    ends=ends, margin_m=settings.privacy_margin_m)
 
 
 def sightings_from_result(
@@ -79,23 +146,20 @@ def sightings_from_result(
 ) -> list[Sighting]:
     """The trip's detections that may be published: not within ``privacy_margin_m`` of the
     trip's start or end, along the road or in a straight line from its first or last fix."""
-    margin = settings.privacy_margin_m
-    lat, lon = result.profile.lat, result.profile.lon
-    ok = np.isfinite(lat) & np.isfinite(lon)
-    ends = [(float(lat[ok][0]), float(lon[ok][0])), (float(lat[ok][-1]), float(lon[ok][-1]))] \
-        if ok.any() else []
-    d = result.profile.distance_m
-    d_start = float(d[0]) if d.size else 0.0
-    d_end = float(d[-1]) if d.size else result.distance_m
+    ends = trip_ends(result, settings)
+    d, lat, lon = result.profile.distance_m, result.profile.lat, result.profile.lon
     out = []
     for seq, a in enumerate(result.anomalies):
         if not (math.isfinite(a.lat) and math.isfinite(a.lon)):
             continue
-        if a.start_m - d_start < margin or d_end - a.end_m < margin:
+        if ends.private(a.start_m, a.end_m, a.lat, a.lon):
             continue
-        if any(geo.distance_m(a.lat, a.lon, la, lo) < margin for la, lo in ends):
-            continue
+        extent = {}
+        if all(math.isfinite(v) for v in (a.start_lat, a.start_lon, a.end_lat, a.end_lon)):
+            extent = {"start_lat": float(a.start_lat), "start_lon": float(a.start_lon),
+                      "end_lat": float(a.end_lat), "end_lon": float(a.end_lon)}
         out.append(Sighting(
+            **extent, heading_deg=geo.heading_along(d, lat, lon, float(a.centre_m)),
             seq=seq, type=a.type, lat=float(a.lat), lon=float(a.lon),
             accuracy_m=max(1.0, _finite(a.position_accuracy_m, settings.default_accuracy_m)),
             height_m=float(a.height_m), length_m=float(a.length_m),
@@ -108,26 +172,64 @@ def sightings_from_result(
     return out
 
 
+def same_way(type_: str, heading_a: float | None, heading_b: float | None) -> bool:
+    """Whether two sightings may be of one feature by their directions of travel: always for
+    a type that spans the road (a speed bump), else when their headings are within
+    HEADING_TOLERANCE_DEG or either is not known."""
+    if type_ in ACROSS_BOTH_DIRECTIONS or heading_a is None or heading_b is None:
+        return True
+    return geo.heading_difference_deg(heading_a, heading_b) <= HEADING_TOLERANCE_DEG
+
+
 def merge_radius_m(accuracy_a: float, accuracy_b: float, settings: Settings) -> float:
     """How far apart two sightings of one feature may be: 2 sqrt(a^2 + b^2), clipped."""
     r = 2.0 * math.hypot(accuracy_a, accuracy_b)
     return min(settings.merge_radius_max_m, max(settings.merge_radius_min_m, r))
 
 
-def _lock_cells(session: Session, sightings: list[Sighting], settings: Settings) -> None:
-    """On PostgreSQL, take transaction advisory locks on the grid cells the merge may touch,
-    in one sorted order (no deadlock), so that two workers never merge at one place at once."""
-    if session.get_bind().dialect.name != "postgresql" or not sightings:
+def lock_cells(session: Session, positions: Iterable[tuple[float, float]], radius_m: float,
+               namespace: int) -> None:
+    """On PostgreSQL, take transaction advisory locks (in ``namespace``) on the grid cells
+    within ``radius_m`` of the positions (lat, lon), in one sorted order (no deadlock), so
+    that two workers never merge at one place at once."""
+    if session.get_bind().dialect.name != "postgresql":
         return
     cells = set()
-    for s in sightings:
-        lo0, la0, lo1, la1 = geo.box_around(s.lat, s.lon, settings.merge_radius_max_m)
+    for lat, lon in positions:
+        lo0, la0, lo1, la1 = geo.box_around(lat, lon, radius_m)
         for i in range(math.floor(la0 / LOCK_CELL_DEG), math.floor(la1 / LOCK_CELL_DEG) + 1):
             for j in range(math.floor(lo0 / LOCK_CELL_DEG), math.floor(lo1 / LOCK_CELL_DEG) + 1):
                 cells.add((i + 9000) * 36001 + (j + 18000))
     for key in sorted(cells):
         session.execute(text("SELECT pg_advisory_xact_lock(:ns, :key)"),
-                        {"ns": _LOCK_NAMESPACE, "key": key})
+                        {"ns": namespace, "key": key})
+
+
+def _lock_cells(session: Session, sightings: Iterable, settings: Settings) -> None:
+    """The advisory locks of a merge of ``sightings`` (anything with lat and lon)."""
+    lock_cells(session, [(s.lat, s.lon) for s in sightings], settings.merge_radius_max_m,
+               _LOCK_NAMESPACE)
+
+
+def _oriented(rows) -> tuple[float | None, list[tuple[float, float, float, float]]]:
+    """The anomaly's heading and each detection's (start_lat, start_lon, end_lat, end_lon)
+    turned to it: a detection travelling the other way (more than 90 degrees from the
+    first detection that knew its heading: a speed bump's across both directions) has its
+    start and end swapped and its heading turned round, so that the extents add up."""
+    ordered = sorted(rows, key=lambda r: r.id or 0)
+    ref = next((r.heading_deg for r in ordered if r.heading_deg is not None), None)
+    headings, weights, ends = [], [], []
+    for r in rows:
+        (sla, slo), (ela, elo) = start_of(r), end_of(r)
+        se = (sla, slo, ela, elo)
+        h = r.heading_deg
+        if h is not None and ref is not None and geo.heading_difference_deg(h, ref) > 90.0:
+            se, h = (ela, elo, sla, slo), (h + 180.0) % 360.0
+        if h is not None:
+            headings.append(h)
+            weights.append(1.0 / r.accuracy_m ** 2)
+        ends.append(se)
+    return geo.mean_heading_deg(headings, weights), ends
 
 
 def refresh_anomaly(session: Session, anomaly: Anomaly) -> bool:
@@ -139,6 +241,10 @@ def refresh_anomaly(session: Session, anomaly: Anomaly) -> bool:
     w = np.array([1.0 / r.accuracy_m ** 2 for r in rows])
     anomaly.lat = float(np.sum(w * [r.lat for r in rows]) / w.sum())
     anomaly.lon = float(np.sum(w * [r.lon for r in rows]) / w.sum())
+    anomaly.heading_deg, ends = _oriented(rows)
+    e = np.array(ends, float)
+    anomaly.start_lat, anomaly.start_lon, anomaly.end_lat, anomaly.end_lon = (
+        float(v) for v in (w @ e) / w.sum())
     anomaly.accuracy_m = float(1.0 / math.sqrt(w.sum()))
     anomaly.detection_accuracy_m = float(np.sqrt(np.mean([r.accuracy_m ** 2 for r in rows])))
     resolved = [r for r in rows if r.height_resolved]
@@ -197,11 +303,16 @@ def merge_trip_detections(
         box = geo.box_around(s.lat, s.lon, settings.merge_radius_max_m)
         best, best_d = None, math.inf
         for a in repository.candidates(session, box, s.type):
+            if not same_way(s.type, s.heading_deg, a.heading_deg):
+                continue
             d = geo.distance_m(s.lat, s.lon, a.lat, a.lon)
             if d <= merge_radius_m(s.accuracy_m, a.detection_accuracy_m, settings) and d < best_d:
                 best, best_d = a, d
+        (start_lat, start_lon), (end_lat, end_lon) = s.start, s.end
         if best is None:
-            best = Anomaly(type=s.type, lat=s.lat, lon=s.lon, accuracy_m=s.accuracy_m,
+            best = Anomaly(type=s.type, lat=s.lat, lon=s.lon, start_lat=start_lat,
+                           start_lon=start_lon, end_lat=end_lat, end_lon=end_lon,
+                           heading_deg=s.heading_deg, accuracy_m=s.accuracy_m,
                            detection_accuracy_m=s.accuracy_m, height_m=s.height_m,
                            length_m=s.length_m, confidence=s.confidence,
                            severity_mps2=s.severity_mps2, height_resolved=s.height_resolved,
@@ -210,8 +321,10 @@ def merge_trip_detections(
             session.flush()
         session.add(Detection(
             trip_id=trip_id, seq=s.seq, anomaly_id=best.id, device_id=device_id, type=s.type,
-            lat=s.lat, lon=s.lon, accuracy_m=s.accuracy_m, height_m=s.height_m,
-            length_m=s.length_m, confidence=s.confidence, speed_mps=s.speed_mps, seen_at=s.seen_at,
+            lat=s.lat, lon=s.lon, start_lat=start_lat, start_lon=start_lon, end_lat=end_lat,
+            end_lon=end_lon, heading_deg=s.heading_deg, accuracy_m=s.accuracy_m,
+            height_m=s.height_m, length_m=s.length_m, confidence=s.confidence,
+            speed_mps=s.speed_mps, seen_at=s.seen_at,
             severity_mps2=s.severity_mps2, height_resolved=s.height_resolved,
             detected_by=s.detected_by,
         ))
