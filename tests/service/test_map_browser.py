@@ -6,7 +6,8 @@ Screenshots are kept as artifacts: in ``PAVETRACE_ARTIFACTS`` when it is set, el
 run's temporary folder (the test prints where). The README's picture is taken the same way
 from a served map that ``pavetrace fleet`` filled::
 
-    python -m tests.service.test_map_browser 'http://127.0.0.1:8000/#16/37.2300/-80.4130' docs/img/map.png
+    python -m tests.service.test_map_browser 'http://127.0.0.1:8000/#16/37.228/-80.413' \
+        docs/img/map.png
 """
 
 from __future__ import annotations
@@ -17,12 +18,14 @@ import socket
 from pathlib import Path
 
 import httpx
+import numpy as np
 import pytest
 from playwright.sync_api import Page, sync_playwright
 
 from app.anomalies.geo import distance_m
 from app.core.config import Settings
 from app.fleet.run import run_fleet
+from app.plotting import iri_colour
 from app.simulator.town import town
 
 from .conftest import TEST_RATE_LIMITS, live_server
@@ -139,13 +142,74 @@ def test_the_markers_are_where_the_bumps_and_potholes_are(served, browser, artif
     assert found >= 0.6 * len(truth), (found, len(truth))
 
     # the count, the legend and the scale are shown; nothing failed but the tiles
-    assert page.locator(".pt-count").inner_text() == f"{len(features)} anomalies shown"
-    assert "speed bumps" in page.locator(".pt-legend").inner_text()
+    stretches = client.get("/v1/roughness", params={"bbox": report.bbox}).json()["features"]
+    assert page.locator(".pt-count").inner_text() == (
+        f"{len(features)} anomalies, {len(stretches)} stretches of road shown")
+    legend = page.locator(".pt-legend").inner_text()
+    assert "speed bumps" in legend
+    assert "Roughness, IRI (m/km)" in legend
     assert page.locator(".leaflet-control-scale-line").inner_text().endswith(("m", "km"))
     assert seen["errors"] == []
     assert seen["failed"], "the tiles were asked for"
     assert all(url.endswith(".png") and "/map/" not in url for url in seen["failed"])
-    assert all(status == 404 and "/v1/roughness" in url for status, url in seen["refused"])
+    assert seen["refused"] == []
+    page.close()
+
+
+STRETCHES = """() => {
+  const out = [];
+  window.pavetrace.roughness.eachLayer((group) => group.eachLayer((line) => out.push({
+    id: line.feature.id, colour: line.options.color,
+    points: line.getLatLngs().map((p) => [p.lat, p.lng])})));
+  return out;
+}"""
+
+
+#: The screen point of a line from a to b (its points) farthest from every marker.
+CLEAR_POINT = """([a, b]) => {
+  const map = window.pavetrace.map;
+  const markers = [];
+  window.pavetrace.anomalies.eachLayer((l) => l.getLatLng && markers.push(
+    map.latLngToContainerPoint(l.getLatLng())));
+  let best = null, room = -1;
+  for (let f = 0.1; f <= 0.9; f += 0.05) {
+    const p = map.latLngToContainerPoint([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]);
+    const clear = Math.min(Infinity, ...markers.map((m) => m.distanceTo(p)));
+    if (clear > room) { best = p; room = clear; }
+  }
+  return [best.x, best.y];
+}"""
+
+
+def _off_street_m(street, lat: float, lon: float) -> float:
+    """How far the point is from the street's centre line (m)."""
+    route = street.road.route
+    la, lo = route.position(route.distance_m)
+    return min(distance_m(lat, lon, float(a), float(b)) for a, b in zip(la, lo, strict=True))
+
+
+def test_the_roughness_of_the_streets_is_drawn_along_them_in_its_colours(served, browser):
+    base, client, report = served
+    page, _ = _open(browser, base)
+    lines = page.evaluate(STRETCHES)
+    stretches = client.get("/v1/roughness", params={"bbox": report.bbox}).json()["features"]
+    assert stretches, "the fleet's trips published no stretch"
+    assert sorted(line["id"] for line in lines) == sorted(f["id"] for f in stretches)
+    by_id = {line["id"]: line for line in lines}
+    for f in stretches:
+        line = by_id[f["id"]]
+        assert line["colour"] == iri_colour(f["properties"]["iri_m_per_km"])
+        points = [[lat, lon] for lon, lat in f["geometry"]["coordinates"]]
+        assert np.allclose(points, line["points"], rtol=0, atol=1e-7)
+        for lat, lon in line["points"]:  # along one of the town's streets
+            assert min(_off_street_m(s, lat, lon) for s in report.streets) < TRUE_POSITION_M
+    # a real click on the first stretch, where no marker covers it
+    x, y = page.evaluate(CLEAR_POINT, lines[0]["points"])
+    page.mouse.click(x, y)
+    popup = page.locator(".leaflet-popup-content")
+    popup.wait_for()
+    assert "IRI" in popup.inner_text()
+    assert "m/km" in popup.inner_text()
     page.close()
 
 

@@ -63,13 +63,16 @@
     observations: ["trips that saw it", String], devices: ["devices", String],
     confidence: ["confidence", (v) => `${Math.round(100 * v)} %`],
     iri_m_per_km: ["IRI", (v) => `${v.toFixed(1)} m/km`],
-    spread: ["spread", (v) => `${v.toFixed(1)} m/km`],
+    spread: ["spread of its trips", (v) => `${v.toFixed(1)} m/km`],
+    heading_deg: ["heading", (v) => `${Math.round(v)}°`],
   };
+  // a stretch of road is metres long, and seen by trips
+  const STRETCH_SHOWN = { ...SHOWN, length_m: ["length", (v) => `${Math.round(v)} m`] };
 
-  function table(props) {
+  function table(props, shown = SHOWN) {
     const rows = Object.entries(props).filter(([k, v]) => v !== null && typeof v !== "object"
       && k !== "id" && k !== "type").map(([k, v]) => {
-      const [label, show] = SHOWN[k] || [k.replace(/_/g, " "), String];
+      const [label, show] = shown[k] || [k.replace(/_/g, " "), String];
       return `<tr><td>${escape(label)}</td><td>${escape(show(v))}</td></tr>`;
     });
     return `<table class="pt-props">${rows.join("")}</table>`;
@@ -122,8 +125,10 @@
 
   function addStretch(feature) {
     const p = feature.properties;
-    L.geoJSON(feature, { style: { color: iriColour(p.iri_m_per_km), weight: 6, opacity: 0.85 } })
-      .bindPopup(`<h4>Roughness</h4>${table(p)}`).addTo(roughness);
+    const style = { color: iriColour(p.iri_m_per_km), weight: 6, opacity: 0.85,
+      className: "pt-stretch" };
+    L.geoJSON(feature, { style })
+      .bindPopup(`<h4>Roughness</h4>${table(p, STRETCH_SHOWN)}`).addTo(roughness);
   }
 
   // Every page of a layer's features in the box, following the next links; null when the
