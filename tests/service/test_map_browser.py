@@ -37,7 +37,7 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu",
                   "--disable-background-networking"]
 SEED = 5
-VIEWPORT = {"width": 1200, "height": 800}
+VIEWPORT = {"width": 1200, "height": 900}
 #: A published anomaly lies this close to the true feature it is (m): the simulated GPS's
 #: error (3 m, correlated over a minute) merged over the trips, with room to spare.
 TRUE_POSITION_M = 12.0
