@@ -121,12 +121,14 @@ def _fleet(args: argparse.Namespace) -> int:
     from app.fleet.phone import PhoneError
     from app.fleet.run import run_fleet
 
-    if args.phones < 1 or args.trips < 1:
-        print("pavetrace fleet: --phones and --trips must be at least 1", file=sys.stderr)
+    if min(args.phones, args.trips, args.streets) < 1:
+        print("pavetrace fleet: --phones, --trips and --streets must be at least 1",
+              file=sys.stderr)
         return 2
     try:
         with httpx.Client(base_url=args.server, timeout=60.0) as client:
             report = run_fleet(client, phones=args.phones, trips=args.trips, seed=args.seed,
+                               streets=args.streets, street_m=args.street_length,
                                say=lambda line: print(line, flush=True))
     except (PhoneError, httpx.HTTPError, ValueError) as exc:
         print(f"pavetrace fleet: {exc}", file=sys.stderr)
@@ -271,6 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--phones", type=int, default=20)
     p.add_argument("--trips", type=int, default=3, help="trips each phone drives")
     p.add_argument("--seed", type=int, default=1, help="the town and its drivers")
+    p.add_argument("--streets", type=int, default=6, help="the town's streets")
+    p.add_argument("--street-length", type=float, default=900.0, help="each street's length "
+                   "(m; at least 550, its bumps and potholes beyond the privacy margin)")
     p.set_defaults(func=_fleet)
     return parser
 

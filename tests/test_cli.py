@@ -1,6 +1,7 @@
 """The ``pavetrace`` command line: simulate, process, and clear errors for bad input."""
 
 import json
+import socket
 import subprocess
 import sys
 
@@ -120,3 +121,18 @@ def test_nan_in_a_file_gets_a_sentence(simulated, tmp_path):
     assert run.returncode == 2
     assert "finite" in run.stderr
     assert "Traceback" not in run.stderr
+
+
+def test_fleet_refuses_nonsense_and_says_when_no_service_answers(capsys, monkeypatch):
+    from app.fleet import run
+
+    assert main(["fleet", "--phones", "0"]) == 2
+    assert "at least 1" in capsys.readouterr().err
+    monkeypatch.setattr(run, "STARTUP_WAIT_S", 0.5)
+    with socket.socket() as s:  # a port where nothing listens
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    assert main(["fleet", "--server", f"http://127.0.0.1:{port}"]) == 2
+    err = capsys.readouterr().err
+    assert "did not answer /healthz" in err
+    assert "is pavetrace serve running?" in err

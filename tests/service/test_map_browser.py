@@ -12,10 +12,13 @@ from a served map that ``pavetrace fleet`` filled::
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import socket
+from contextlib import redirect_stdout
 from pathlib import Path
+from types import SimpleNamespace
 
 import httpx
 import numpy as np
@@ -23,13 +26,19 @@ import pytest
 from playwright.sync_api import Page, sync_playwright
 
 from app.anomalies.geo import distance_m
+from app.cli import main
 from app.core.config import Settings
-from app.fleet.run import run_fleet
+from app.fleet.run import town_bbox
 from app.plotting import iri_colour
 from app.simulator.town import town
 
 from .conftest import TEST_RATE_LIMITS, live_server
 from .test_map import SHORT_TOWN
+
+#: ``pavetrace fleet``'s arguments for the short town.
+FLEET_ARGS = ["--phones", str(SHORT_TOWN["phones"]), "--trips", str(SHORT_TOWN["trips"]),
+              "--streets", str(SHORT_TOWN["streets"]),
+              "--street-length", str(SHORT_TOWN["street_m"])]
 
 #: Debian's chromium (apt-get install chromium; .ci/run installs it), never a browser
 #: downloaded by ``playwright install``.
@@ -60,7 +69,8 @@ def artifacts(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory):
-    """The server's URL and the fleet's report, the map opening on the town's first street."""
+    """The server's URL, a client of it, and the town that ``pavetrace fleet`` drove over it
+(its streets and their bounding box); the map opens on the town's first street."""
     street = town(SEED, streets=SHORT_TOWN["streets"], length_m=SHORT_TOWN["street_m"])[0]
     lat, lon = street.road.route.position(SHORT_TOWN["street_m"] / 2)
     path = tmp_path_factory.mktemp("browser") / "map.sqlite3"
@@ -69,9 +79,12 @@ def served(tmp_path_factory):
         map_tile_url=f"http://127.0.0.1:{_closed_port()}/{{z}}/{{x}}/{{y}}.png",
         map_center_lat=float(lat), map_center_lon=float(lon), map_zoom=16)
     with live_server(settings) as base, httpx.Client(base_url=base, timeout=60) as client:
-        report = run_fleet(client, seed=SEED, say=lambda line: None, **SHORT_TOWN)
-        assert report.done == report.trips
-        yield base, client, report
+        printed = io.StringIO()
+        with redirect_stdout(printed):  # the command itself, as a newcomer runs it
+            assert main(["fleet", "--server", base, "--seed", str(SEED), *FLEET_ARGS]) == 0
+        assert "4 trips processed (0 failed)" in printed.getvalue()
+        streets = town(SEED, streets=SHORT_TOWN["streets"], length_m=SHORT_TOWN["street_m"])
+        yield base, client, SimpleNamespace(streets=streets, bbox=town_bbox(streets))
 
 
 @pytest.fixture(scope="module")
