@@ -12,6 +12,7 @@ from app.anomalies.schemas import (
     AnomalyFeature,
     AnomalyType,
     GeometryKind,
+    StatusQuery,
     feature,
 )
 from app.core.deps import SessionDep, SettingsDep
@@ -34,7 +35,7 @@ router = APIRouter(prefix="/v1/anomalies", tags=["anomalies"])
             openapi_extra=ANONYMOUS_TOO,
             responses={**READER_UNAUTHORIZED,
                        422: error_response("A query parameter is wrong (bbox, type, limit, "
-                                           "offset, min_observations, mine, geometry)")})
+                                           "offset, min_observations, mine, geometry, status)")})
 def list_anomalies(
     request: Request,
     session: SessionDep,
@@ -51,6 +52,9 @@ def list_anomalies(
     limit: Annotated[int, Query(ge=1, le=10_000)] = 100,
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
     geometry: Annotated[GeometryKind, GEOMETRY_QUERY] = "line",
+    status: Annotated[StatusQuery, Query(
+        description="current (the default): active and possibly_repaired; all: any, the "
+        "repaired included; or one status")] = "current",
 ) -> GeoJSONResponse:
     """The road anomalies in a bounding box, as a GeoJSON FeatureCollection.
 
@@ -64,6 +68,7 @@ def list_anomalies(
     rows, matched = service.query_anomalies(session=session, bbox=box, type_=type,
                                             min_observations=min_observations,
                                             min_devices=min_devices, fed_by=fed_by,
+                                            statuses=service.statuses_for(status),
                                             limit=limit, offset=offset)
     return collection(request, settings, [feature(a, geometry) for a in rows],
                       matched=matched, offset=offset, limit=limit)

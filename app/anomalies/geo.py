@@ -97,3 +97,23 @@ def heading_along(along_m, lat, lon, at_m: float, base_m: float = HEADING_BASE_M
     if distance_m(lat_a, lon_a, lat_b, lon_b) < 1.0:
         return None
     return bearing_deg(lat_a, lon_a, lat_b, lon_b)
+
+
+#: How far apart (degrees) the headings of a pothole's detections may be: potholes lie in
+#: one lane, so a detection merges only with one travelling the same way. Opposite lanes
+#: differ by 180 degrees; the chord heading (``geo.HEADING_BASE_M``) of two trips in one
+#: lane differs by a few degrees on a straight and by less than 45 where a street bends
+#: (a 20 m chord on a 25 m radius bend turns 45 degrees), so 45 keeps lanes apart and
+#: one lane's trips together.
+HEADING_TOLERANCE_DEG = 45.0
+#: Types that span the road and merge across both directions of travel.
+ACROSS_BOTH_DIRECTIONS = frozenset({"speed_bump"})
+
+
+def same_way(type_: str, heading_a: float | None, heading_b: float | None) -> bool:
+    """Whether two sightings may be of one feature by their directions of travel: always for
+    a type that spans the road (a speed bump), else when their headings are within
+    HEADING_TOLERANCE_DEG or either is not known."""
+    if type_ in ACROSS_BOTH_DIRECTIONS or heading_a is None or heading_b is None:
+        return True
+    return heading_difference_deg(heading_a, heading_b) <= HEADING_TOLERANCE_DEG

@@ -21,7 +21,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import Session
 
-from app.anomalies.models import Anomaly, Detection
+from app.anomalies.models import Anomaly, AnomalyMiss, Detection
 
 #: SQLite's R*Tree (made by the migrations, kept by triggers) holds each segment's box as
 #: 32-bit integers of 1e-7 degree (``rtree_i32``): exact at about 1 cm, so it can answer a box
@@ -206,3 +206,11 @@ def fed_by(session: Session, anomaly_id: int, device_id: str) -> bool:
 
 def detections_of_trip(session: Session, trip_id: str) -> Sequence[Detection]:
     return session.scalars(select(Detection).where(Detection.trip_id == trip_id)).all()
+
+
+def misses_of(session: Session, anomaly_id: int) -> Sequence[AnomalyMiss]:
+    return session.scalars(select(AnomalyMiss).where(AnomalyMiss.anomaly_id == anomaly_id)).all()
+
+
+def misses_of_trip(session: Session, trip_id: str) -> Sequence[AnomalyMiss]:
+    return session.scalars(select(AnomalyMiss).where(AnomalyMiss.trip_id == trip_id)).all()

@@ -11,6 +11,9 @@ from app.anomalies.models import Anomaly
 from app.core.db import as_utc
 
 AnomalyType = Literal["speed_bump", "pothole"]
+AnomalyStatus = Literal["active", "possibly_repaired", "repaired"]
+#: The ``status`` parameter of the listing: ``current`` all but the repaired.
+StatusQuery = Literal["current", "active", "possibly_repaired", "repaired", "all"]
 #: What a feature's geometry is: the segment of road (a LineString from start to end, the
 #: default) or its centre (a Point).
 GeometryKind = Literal["line", "point"]
@@ -70,6 +73,15 @@ class AnomalyProperties(BaseModel):
                              "finer time would be the moment one driver passed")
     last_seen: date = Field(description="The day (UTC, ISO 8601) a trip last saw it, rounded "
                             "down to the day as first_seen")
+    status: AnomalyStatus = Field(
+        description="active; possibly_repaired when most of its last 5 passes (trips that "
+        "drove over it in its direction, where their profile could be trusted) did not "
+        "detect it, at least 3; repaired when the last 5 all did not, from at least 2 "
+        "devices (left out of the listing unless status=all or status=repaired)")
+    misses: int = Field(description="Trips that drove over it in its direction without "
+                        "detecting it")
+    last_missed: date | None = Field(description="The day (UTC) a trip last drove over it "
+                                     "without detecting it; null when none did")
 
 
 class AnomalyFeature(BaseModel):
@@ -124,5 +136,7 @@ def feature(a: Anomaly, geometry_kind: str = "line") -> dict:
             "devices": a.devices, "confidence": round(a.confidence, 3),
             "first_seen": public_day(a.first_seen),
             "last_seen": public_day(a.last_seen),
+            "status": a.status or "active", "misses": a.misses or 0,
+            "last_missed": None if a.last_missed is None else public_day(a.last_missed),
         },
     }

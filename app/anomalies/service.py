@@ -48,23 +48,19 @@ import numpy as np
 from sqlalchemy import delete, text
 from sqlalchemy.orm import Session
 
-from app.anomalies import geo, repository
+from app.anomalies import geo, repairs, repository
+from app.anomalies.geo import (  # noqa: F401  (the merge's rules, named here too)
+    ACROSS_BOTH_DIRECTIONS,
+    HEADING_TOLERANCE_DEG,
+    same_way,
+)
 from app.anomalies.models import Anomaly, Detection
+from app.anomalies.privacy import TripEnds, trip_ends  # noqa: F401
 from app.anomalies.schemas import end_of, start_of
 from app.core.config import Settings
 from app.core.db import utcnow
 from app.core.errors import InvalidInput, NotFound
 from app.engine.results import TripResult
-
-#: How far apart (degrees) the headings of a pothole's detections may be: potholes lie in
-#: one lane, so a detection merges only with one travelling the same way. Opposite lanes
-#: differ by 180 degrees; the chord heading (``geo.HEADING_BASE_M``) of two trips in one
-#: lane differs by a few degrees on a straight and by less than 45 where a street bends
-#: (a 20 m chord on a 25 m radius bend turns 45 degrees), so 45 keeps lanes apart and
-#: one lane's trips together.
-HEADING_TOLERANCE_DEG = 45.0
-#: Types that span the road and merge across both directions of travel.
-ACROSS_BOTH_DIRECTIONS = frozenset({"speed_bump"})
 
 #: Cell size of the advisory locks that keep concurrent merges apart (degrees).
 LOCK_CELL_DEG = 0.01
@@ -111,36 +107,6 @@ def _finite(x: float | None, default: float) -> float:
     return float(x) if x is not None and math.isfinite(x) else default
 
 
-@dataclass(frozen=True)
-class TripEnds:
-    """Where a trip starts and ends, for the privacy margin: nothing within
-    ``margin_m`` of either, along the road or in a straight line from the first or last fix,
-    is published (a trip starts and ends where someone lives or works)."""
-
-    d_start: float
-    d_end: float
-    ends: tuple[tuple[float, float], ...]
-    margin_m: float
-
-    def private(self, start_m: float, end_m: float, lat: float, lon: float) -> bool:
-        """Whether the part of the trip from ``start_m`` to ``end_m`` (around lat, lon) lies
-        within the margin of the trip's start or end."""
-        if start_m - self.d_start < self.margin_m or self.d_end - end_m < self.margin_m:
-            return True
-        return any(geo.distance_m(lat, lon, la, lo) < self.margin_m for la, lo in self.ends)
-
-
-def trip_ends(result: TripResult, settings: Settings) -> TripEnds:
-    lat, lon = result.profile.lat, result.profile.lon
-    ok = np.isfinite(lat) & np.isfinite(lon)
-    ends = ((float(lat[ok][0]), float(lon[ok][0])), (float(lat[ok][-1]), float(lon[ok][-1]))) \
-        if ok.any() else ()
-    d = result.profile.distance_m
-    return TripEnds(d_start=float(d[0]) if d.size else 0.0,
-                    d_end=float(d[-1]) if d.size else result.distance_m,
-                    ends=ends, margin_m=settings.privacy_margin_m)
-
-
 def sightings_from_result(
     result: TripResult, *, settings: Settings, start_time: datetime, t0: float
 ) -> list[Sighting]:
@@ -172,15 +138,6 @@ def sightings_from_result(
     return out
 
 
-def same_way(type_: str, heading_a: float | None, heading_b: float | None) -> bool:
-    """Whether two sightings may be of one feature by their directions of travel: always for
-    a type that spans the road (a speed bump), else when their headings are within
-    HEADING_TOLERANCE_DEG or either is not known."""
-    if type_ in ACROSS_BOTH_DIRECTIONS or heading_a is None or heading_b is None:
-        return True
-    return geo.heading_difference_deg(heading_a, heading_b) <= HEADING_TOLERANCE_DEG
-
-
 def merge_radius_m(accuracy_a: float, accuracy_b: float, settings: Settings) -> float:
     """How far apart two sightings of one feature may be: 2 sqrt(a^2 + b^2), clipped."""
     r = 2.0 * math.hypot(accuracy_a, accuracy_b)
@@ -203,12 +160,6 @@ def lock_cells(session: Session, positions: Iterable[tuple[float, float]], radiu
     for key in sorted(cells):
         session.execute(text("SELECT pg_advisory_xact_lock(:ns, :key)"),
                         {"ns": namespace, "key": key})
-
-
-def _lock_cells(session: Session, sightings: Iterable, settings: Settings) -> None:
-    """The advisory locks of a merge of ``sightings`` (anything with lat and lon)."""
-    lock_cells(session, [(s.lat, s.lon) for s in sightings], settings.merge_radius_max_m,
-               _LOCK_NAMESPACE)
 
 
 def _oriented(rows) -> tuple[float | None, list[tuple[float, float, float, float]]]:
@@ -261,6 +212,7 @@ def refresh_anomaly(session: Session, anomaly: Anomaly) -> bool:
     anomaly.devices = len({r.device_id for r in rows})
     anomaly.first_seen = min(r.seen_at for r in rows)
     anomaly.last_seen = max(r.seen_at for r in rows)
+    repairs.update_status(session, anomaly, rows)
     anomaly.updated_at = utcnow()
     return True
 
@@ -293,10 +245,13 @@ def drop_empty(session: Session, anomaly_ids: set[int]) -> None:
 
 
 def merge_trip_detections(
-    *, session: Session, trip_id: str, device_id: str, sightings: list[Sighting], settings: Settings
+    *, session: Session, trip_id: str, device_id: str, sightings: list[Sighting],
+    settings: Settings, also_lock: Iterable[tuple[float, float]] = (),
 ) -> list[int]:
-    """Replace the trip's detections and merge them into anomalies; returns their anomaly ids."""
-    _lock_cells(session, sightings, settings)
+    """Replace the trip's detections and merge them into anomalies; returns their anomaly ids.
+    The advisory locks cover the sightings and the positions (lat, lon) of ``also_lock``."""
+    lock_cells(session, [(s.lat, s.lon) for s in sightings] + list(also_lock),
+               settings.merge_radius_max_m, _LOCK_NAMESPACE)
     touched = remove_trip_detections(session=session, trip_id=trip_id)
     ids = []
     for s in sightings:
@@ -334,6 +289,41 @@ def merge_trip_detections(
         ids.append(best.id)
     drop_empty(session, touched - set(ids))
     return ids
+
+
+def merge_trip(
+    *, session: Session, trip_id: str, device_id: str, result: TripResult, settings: Settings,
+    start_time: datetime, t0: float, trusted: list[tuple[float, float]],
+) -> list[Sighting]:
+    """A processed trip's part in the anomalies: its detections merged, and its passes over
+    published anomalies it did not detect stored as misses (``app.anomalies.repairs``;
+    ``trusted`` the spans of its distance whose profile could be trusted). Returns the
+    sightings merged."""
+    sightings = sightings_from_result(result, settings=settings, start_time=start_time, t0=t0)
+    passes = repairs.passes_over(session, result, ends=trip_ends(result, settings),
+                                 trusted=trusted, min_devices=publish_floor(settings),
+                                 start_time=start_time, t0=t0)
+    ids = merge_trip_detections(session=session, trip_id=trip_id, device_id=device_id,
+                                sightings=sightings, settings=settings,
+                                also_lock=[(q.lat, q.lon) for q in passes])
+    repairs.record_misses(session, trip_id=trip_id, device_id=device_id, passes=passes,
+                          detected=ids, sightings=sightings, radius_m=settings.merge_radius_max_m)
+    return sightings
+
+
+def delete_trip_anomalies(*, session: Session, trip_id: str, settings: Settings) -> set[int]:
+    """A deleted trip leaves the anomalies: its detections (each anomaly recomputed from those
+    left, one left with none deleted) and its misses (statuses recomputed), under the same
+    advisory locks as a merge. Returns the anomalies touched."""
+    detections = repository.detections_of_trip(session, trip_id)
+    missed = [session.get(Anomaly, m.anomaly_id)
+              for m in repository.misses_of_trip(session, trip_id)]
+    lock_cells(session, [(d.lat, d.lon) for d in detections]
+               + [(a.lat, a.lon) for a in missed if a is not None],
+               settings.merge_radius_max_m, _LOCK_NAMESPACE)
+    touched = remove_trip_detections(session=session, trip_id=trip_id)
+    drop_empty(session, touched)
+    return touched | repairs.forget_trip(session, trip_id)
 
 
 # -- the public query --------------------------------------------------------------------
@@ -374,13 +364,22 @@ def publish_floor(settings: Settings) -> int | None:
 def query_anomalies(
     *, session: Session, bbox: repository.BBox, type_: str | None, min_observations: int | None,
     limit: int, offset: int, min_devices: int | None = None, fed_by: str | None = None,
+    statuses: tuple[str, ...] | None = None,
 ) -> tuple[list[Anomaly], int]:
     """The anomalies in the box (ordered by id) and how many match: those seen by at least
     ``min_devices`` devices (the public floor, :func:`publish_floor`; None for an agency), or,
-    with ``fed_by``, those a detection of that device is part of."""
+    with ``fed_by``, those a detection of that device is part of; of ``statuses`` (None: any)."""
     return repository.find_in_bbox(session, bbox, type_=type_, min_observations=min_observations,
-                                   min_devices=min_devices, fed_by=fed_by,
+                                   min_devices=min_devices, fed_by=fed_by, statuses=statuses,
                                    limit=limit, offset=offset)
+
+
+def statuses_for(status: str) -> tuple[str, ...] | None:
+    """The statuses a listing's ``status`` parameter asks for: ``current`` (the default) all
+    but the repaired, ``all`` any (None), else that one."""
+    if status == "all":
+        return None
+    return repairs.CURRENT if status == "current" else (status,)
 
 
 def get_anomaly(

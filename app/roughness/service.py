@@ -32,11 +32,12 @@ from sqlalchemy import delete
 from sqlalchemy.orm import Session
 
 from app.anomalies import geo
-from app.anomalies.service import HEADING_TOLERANCE_DEG, lock_cells, trip_ends
+from app.anomalies.privacy import trip_ends
+from app.anomalies.service import HEADING_TOLERANCE_DEG, lock_cells
 from app.core.config import Settings
 from app.core.db import utcnow
 from app.core.errors import NotFound
-from app.engine.results import TripResult
+from app.engine.results import RoughnessSegment, TripResult
 from app.roughness import repository
 from app.roughness.models import RoughnessObservation, RoughnessStretch
 
@@ -78,6 +79,18 @@ class StretchSighting:
     seen_at: datetime
 
 
+def trusted(r: RoughnessSegment) -> bool:
+    """Whether the engine's stretch can be trusted: an IRI, over at least MIN_COVERAGE of it."""
+    return (math.isfinite(r.iri_m_per_km) and math.isfinite(r.coverage)
+            and r.coverage >= MIN_COVERAGE)
+
+
+def trusted_spans(result: TripResult) -> list[tuple[float, float]]:
+    """The spans (start_m, end_m) of the trip's distance whose profile can be trusted: its
+    trusted stretches. Where a trip's pass over an anomaly may count as a miss."""
+    return [(float(r.start_m), float(r.end_m)) for r in result.roughness if trusted(r)]
+
+
 def stretches_from_result(
     result: TripResult, *, settings: Settings, start_time: datetime, t0: float
 ) -> list[StretchSighting]:
@@ -90,8 +103,7 @@ def stretches_from_result(
     ends = trip_ends(result, settings)
     out = []
     for seq, r in enumerate(result.roughness):
-        if not (math.isfinite(r.iri_m_per_km) and math.isfinite(r.coverage)
-                and r.coverage >= MIN_COVERAGE and r.end_m - r.start_m >= MIN_LENGTH_M):
+        if not (trusted(r) and r.end_m - r.start_m >= MIN_LENGTH_M):
             continue
         if r.start_m < d[0] or r.end_m > d[-1]:
             continue  # no position at one of its ends

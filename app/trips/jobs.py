@@ -460,11 +460,10 @@ def store_result(
     if trip is None:
         return False
     start_time, t0 = _start_time(trip, recording)
-    sightings = anomalies_service.sightings_from_result(
-        result, settings=settings, start_time=start_time, t0=t0)
-    anomalies_service.merge_trip_detections(session=session, trip_id=trip.id,
-                                            device_id=trip.device_id, sightings=sightings,
-                                            settings=settings)
+    sightings = anomalies_service.merge_trip(
+        session=session, trip_id=trip.id, device_id=trip.device_id, result=result,
+        settings=settings, start_time=start_time, t0=t0,
+        trusted=roughness_service.trusted_spans(result))
     roughness_service.merge_trip_roughness(
         session=session, trip_id=trip.id, device_id=trip.device_id,
         stretches=roughness_service.stretches_from_result(

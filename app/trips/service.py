@@ -16,7 +16,6 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from app.anomalies import repository as anomalies_repository
 from app.anomalies import service as anomalies_service
 from app.core.config import Settings
 from app.core.db import as_utc
@@ -157,10 +156,8 @@ def delete_trip(*, session: Session, settings: Settings, device: Device, trip_id
     trip = repository.lock(session, trip_id)
     if trip is None or trip.device_id != device.id:
         raise NotFound(f"This device has no trip {trip_id!r}.", field="trip_id")
-    detections = anomalies_repository.detections_of_trip(session, trip.id)
-    anomalies_service._lock_cells(session, list(detections), settings)
-    touched = anomalies_service.remove_trip_detections(session=session, trip_id=trip.id)
-    anomalies_service.drop_empty(session, touched)
+    touched = anomalies_service.delete_trip_anomalies(session=session, trip_id=trip.id,
+                                                      settings=settings)
     stretches = roughness_service.delete_trip_roughness(session=session, trip_id=trip.id)
     if trip.vehicle_id is not None:
         vehicles_service.forget_trip(session=session, vehicle_id=trip.vehicle_id,

@@ -132,6 +132,9 @@ def test_known_features_come_back_merged_where_they_are(crowd, road):
         np.testing.assert_allclose(p["height_m"], f.height_m, atol=0.02)
         assert np.sign(p["height_m"]) == (1 if f.type == "speed_bump" else -1)
         assert p["first_seen"] <= p["last_seen"]
+        # trips that felt it keep it active: a pass is a miss only when a trip did not
+        assert p["status"] == "active", (f, p)
+        assert p["misses"] <= 1, (f, p)
         # what the engine said of it came through the worker (a severity is a jolt, > 0)
         assert isinstance(p["height_resolved"], bool), (f, p)
         assert p["severity_mps2"] is None or p["severity_mps2"] > 0, (f, p)

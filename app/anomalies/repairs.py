@@ -1,0 +1,212 @@
+"""Repaired potholes: a feature that trips keep driving over without feeling it has probably
+been filled (or a bump taken away).
+
+For each processed trip, the published anomalies on its path are found: within
+PASS_RADIUS_M of its track, where its profile could be trusted (the stretches the
+roughness layer trusts) and outside the privacy margin of its start and end, and, for a
+pothole, travelled in its direction (heading within ``geo.HEADING_TOLERANCE_DEG``; a speed
+bump either way). Each one the trip did not detect (no detection of the trip merged into it
+or lies, of its type and way, within the largest merge radius of it) is a miss, stored
+with the trip (``anomaly_misses``).
+
+An anomaly's passes are its trips that detected it (hits, at their first detection's
+time) and its misses, in time order. Of the last RECENT_PASSES, when at least
+POSSIBLY_REPAIRED_MISSES are misses and they are most of them, it is
+``possibly_repaired``; when the last REPAIRED_MISSES passes are all misses, by trips of at
+least REPAIRED_MIN_DEVICES devices (as publishing asks two devices to put a pothole on the
+map, it takes two to take one off), it is ``repaired``, and drops out of the public listing
+unless ``status=all`` is asked for; else ``active``. A new detection makes it active again
+as soon as the recent passes are no longer mostly misses."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+
+import numpy as np
+from sqlalchemy import delete
+from sqlalchemy.orm import Session
+
+from app.anomalies import geo, repository
+from app.anomalies.models import Anomaly, AnomalyMiss
+from app.anomalies.privacy import TripEnds
+from app.engine.results import TripResult
+
+#: How close (m) a trip's track must come to an anomaly's centre to have driven over it: a
+#: lane is 3-3.5 m wide, so within 5 m the track is in its lane or the next, and the merge
+#: radius's floor (PAVETRACE_MERGE_RADIUS_MIN_M, 5 m) is what two sightings of one feature
+#: are allowed apart at the best GPS accuracy.
+PASS_RADIUS_M = 5.0
+#: The spacing (m) at which the track is sampled to find the passes: a fifth of the radius.
+TRACK_STEP_M = 1.0
+#: The length (m) of the track's pieces whose boxes query the anomalies.
+QUERY_PIECE_M = 500.0
+#: How many of an anomaly's latest passes (hits and misses) decide its status: enough that
+#: one phone that did not feel it (a wheel beside it, a soft suspension) does not decide,
+#: few enough that a repair shows within days on a street a few cars a day report on.
+RECENT_PASSES = 5
+#: Misses among the recent passes that make it "possibly_repaired" (and a majority of them).
+POSSIBLY_REPAIRED_MISSES = 3
+#: The latest passes that must all be misses for "repaired".
+REPAIRED_MISSES = 5
+#: The distinct devices those misses must come from for "repaired".
+REPAIRED_MIN_DEVICES = 2
+
+STATUSES = ("active", "possibly_repaired", "repaired")
+#: What the public listing shows unless ``status`` says otherwise: all but the repaired.
+CURRENT = ("active", "possibly_repaired")
+
+
+@dataclass(frozen=True)
+class Pass:
+    """A trip's pass over an anomaly, found on its track."""
+
+    anomaly_id: int
+    lat: float
+    lon: float
+    type: str
+    heading_deg: float | None
+    passed_at: datetime
+
+
+def _track(result: TripResult, ends: TripEnds, trusted: Sequence[tuple[float, float]]):
+    """The trip's track sampled every TRACK_STEP_M where a pass may count: positioned, in a
+    trusted stretch, outside the privacy margin. Returns (along, lat, lon, t) arrays."""
+    p = result.profile
+    ok = np.isfinite(p.lat) & np.isfinite(p.lon) & np.isfinite(p.distance_m)
+    d, lat, lon, t = p.distance_m[ok], p.lat[ok], p.lon[ok], p.t[ok]
+    if d.size < 2:
+        return (np.empty(0),) * 4
+    grid = np.arange(d[0], d[-1], TRACK_STEP_M)
+    keep = np.zeros(grid.size, bool)
+    for a, b in trusted:
+        keep |= (grid >= a) & (grid <= b)
+    keep &= (grid - ends.d_start >= ends.margin_m) & (ends.d_end - grid >= ends.margin_m)
+    grid = grid[keep]
+    la, lo, tt = (np.interp(grid, d, x) for x in (lat, lon, t))
+    for end_lat, end_lon in ends.ends:
+        x, y = _xy(la, lo, end_lat, end_lon)
+        far = np.hypot(x, y) >= ends.margin_m
+        grid, la, lo, tt = grid[far], la[far], lo[far], tt[far]
+    return grid, la, lo, tt
+
+
+def _xy(lat, lon, lat0: float, lon0: float):
+    """East and north (m) of the points from (lat0, lon0), as ``geo.local_xy``."""
+    return ((np.asarray(lon) - lon0) * geo.M_PER_DEG_LAT * math.cos(math.radians(lat0)),
+            (np.asarray(lat) - lat0) * geo.M_PER_DEG_LAT)
+
+
+def passes_over(
+    session: Session, result: TripResult, *, ends: TripEnds,
+    trusted: Sequence[tuple[float, float]], min_devices: int | None, start_time: datetime,
+    t0: float,
+) -> list[Pass]:
+    """The published anomalies (seen by ``min_devices`` devices; any with None) that the trip
+    drove over in their direction where a pass counts (module docstring); ``trusted`` the
+    trip's trusted spans along its distance (m)."""
+    along, lat, lon, t = _track(result, ends, trusted)
+    if along.size == 0:
+        return []
+    p = result.profile
+    dialect = session.get_bind().dialect.name
+    found: dict[int, Anomaly] = {}
+    pieces = np.floor((along - along[0]) / QUERY_PIECE_M).astype(int)
+    for k in np.unique(pieces):
+        sel = pieces == k
+        la, lo = lat[sel], lon[sel]
+        x0, y0, _, _ = geo.box_around(float(la.min()), float(lo.min()), PASS_RADIUS_M)
+        _, _, x1, y1 = geo.box_around(float(la.max()), float(lo.max()), PASS_RADIUS_M)
+        stmt = repository.bbox_select(dialect, (x0, y0, x1, y1), min_devices=min_devices)
+        for a in session.scalars(stmt):
+            found[a.id] = a
+    out = []
+    for a in found.values():
+        x, y = _xy(lat, lon, a.lat, a.lon)
+        r = np.hypot(x, y)
+        i = int(np.argmin(r))
+        if r[i] > PASS_RADIUS_M:
+            continue
+        heading = geo.heading_along(p.distance_m, p.lat, p.lon, float(along[i]))
+        if not geo.same_way(a.type, heading, a.heading_deg):
+            continue
+        out.append(Pass(anomaly_id=a.id, lat=a.lat, lon=a.lon, type=a.type,
+                        heading_deg=heading,
+                        passed_at=start_time + timedelta(seconds=max(0.0, float(t[i]) - t0))))
+    return sorted(out, key=lambda q: q.anomaly_id)
+
+
+def status_of(hits: Iterable[tuple[datetime, str]], misses: Iterable[tuple[datetime, str]]
+              ) -> str:
+    """The status from an anomaly's hits and misses, each (time, device id)."""
+    passes = sorted([(t, False, d) for t, d in hits] + [(t, True, d) for t, d in misses])
+    recent = passes[-RECENT_PASSES:]
+    missed = [d for _, miss, d in recent if miss]
+    last = passes[-REPAIRED_MISSES:]
+    if (len(last) == REPAIRED_MISSES and all(miss for _, miss, _ in last)
+            and len({d for _, _, d in last}) >= REPAIRED_MIN_DEVICES):
+        return "repaired"
+    if len(missed) >= POSSIBLY_REPAIRED_MISSES and 2 * len(missed) > len(recent):
+        return "possibly_repaired"
+    return "active"
+
+
+def update_status(session: Session, anomaly: Anomaly, detections=None) -> None:
+    """Recompute an anomaly's status, misses and last_missed from its detections (given, or
+    read) and its misses."""
+    rows = repository.detections_of(session, anomaly.id) if detections is None else detections
+    first_by_trip: dict[str, tuple[datetime, str]] = {}
+    for r in rows:
+        if r.trip_id not in first_by_trip or r.seen_at < first_by_trip[r.trip_id][0]:
+            first_by_trip[r.trip_id] = (r.seen_at, r.device_id)
+    misses = repository.misses_of(session, anomaly.id)
+    anomaly.misses = len(misses)
+    anomaly.last_missed = max((m.missed_at for m in misses), default=None)
+    anomaly.status = status_of(first_by_trip.values(),
+                               [(m.missed_at, m.device_id) for m in misses])
+
+
+def forget_trip(session: Session, trip_id: str) -> set[int]:
+    """Take a trip's misses out (deleted or processed again): the anomalies they were of get
+    their status recomputed. Returns those anomalies."""
+    touched = {m.anomaly_id for m in repository.misses_of_trip(session, trip_id)}
+    if not touched:
+        return set()
+    session.execute(delete(AnomalyMiss).where(AnomalyMiss.trip_id == trip_id))
+    session.flush()
+    for anomaly_id in sorted(touched):
+        anomaly = session.get(Anomaly, anomaly_id)
+        if anomaly is not None:
+            update_status(session, anomaly)
+    session.flush()
+    return touched
+
+
+def record_misses(
+    session: Session, *, trip_id: str, device_id: str, passes: Sequence[Pass],
+    detected: Iterable[int], sightings: Sequence, radius_m: float,
+) -> list[int]:
+    """Store the trip's misses: its passes over anomalies it did not detect (none of its
+    detections merged into it, nor lies of its type and way within ``radius_m``). Returns the
+    anomalies missed."""
+    forget_trip(session, trip_id)
+    detected = set(detected)
+    missed = []
+    for q in passes:
+        if q.anomaly_id in detected:
+            continue
+        if any(s.type == q.type and geo.same_way(q.type, s.heading_deg, q.heading_deg)
+               and geo.distance_m(s.lat, s.lon, q.lat, q.lon) <= radius_m for s in sightings):
+            continue
+        session.add(AnomalyMiss(anomaly_id=q.anomaly_id, trip_id=trip_id, device_id=device_id,
+                                missed_at=q.passed_at))
+        missed.append(q.anomaly_id)
+    session.flush()
+    for anomaly_id in missed:
+        anomaly = session.get(Anomaly, anomaly_id)
+        if anomaly is not None:
+            update_status(session, anomaly)
+    session.flush()
+    return missed
