@@ -6,7 +6,18 @@ from fastapi import APIRouter, Path, Query, Request
 
 from app.agencies.deps import READER_UNAUTHORIZED, CurrentAgency, OptionalDevice
 from app.anomalies import service
-from app.anomalies.listing import GEOJSON, GeoJSONResponse, collection, own_url, reader_scope
+from app.anomalies.listing import (
+    CSV_ANSWER,
+    FORMAT_QUERY,
+    GEOJSON,
+    Format,
+    GeoJSONResponse,
+    collection,
+    own_url,
+    reader_scope,
+    wants_csv,
+)
+from app.anomalies.schemas import CSV_COLUMNS as ANOMALY_COLUMNS
 from app.anomalies.schemas import (
     AnomalyCollection,
     AnomalyFeature,
@@ -14,6 +25,7 @@ from app.anomalies.schemas import (
     GeometryKind,
     StatusQuery,
     feature,
+    row,
 )
 from app.core.deps import SessionDep, SettingsDep
 from app.core.errors import error_response
@@ -33,9 +45,9 @@ router = APIRouter(prefix="/v1/anomalies", tags=["anomalies"])
 
 @router.get("", response_model=AnomalyCollection, response_class=GeoJSONResponse,
             openapi_extra=ANONYMOUS_TOO,
-            responses={**READER_UNAUTHORIZED,
+            responses={200: CSV_ANSWER, **READER_UNAUTHORIZED,
                        422: error_response("A query parameter is wrong (bbox, type, limit, "
-                                           "offset, min_observations, mine, geometry, status)")})
+                                           "offset, min_observations, mine, geometry, status, f)")})
 def list_anomalies(
     request: Request,
     session: SessionDep,
@@ -55,8 +67,10 @@ def list_anomalies(
     status: Annotated[StatusQuery, Query(
         description="current (the default): active and possibly_repaired; all: any, the "
         "repaired included; or one status")] = "current",
-) -> GeoJSONResponse:
-    """The road anomalies in a bounding box, as a GeoJSON FeatureCollection.
+    f: Annotated[Format | None, FORMAT_QUERY] = None,
+):
+    """The road anomalies in a bounding box, as a GeoJSON FeatureCollection (or CSV: ``f=csv``
+    or ``Accept: text/csv``, one row a feature).
 
     Anyone sees the published ones: seen by trips of at least PAVETRACE_PUBLISH_MIN_DEVICES
     distinct devices (2). An agency's X-API-Key shows every anomaly, however few devices
@@ -70,8 +84,9 @@ def list_anomalies(
                                             min_devices=min_devices, fed_by=fed_by,
                                             statuses=service.statuses_for(status),
                                             limit=limit, offset=offset)
-    return collection(request, settings, [feature(a, geometry) for a in rows],
-                      matched=matched, offset=offset, limit=limit)
+    return collection(request, settings, rows, matched=matched, offset=offset, limit=limit,
+                      to_feature=lambda a: feature(a, geometry), to_row=row,
+                      columns=ANOMALY_COLUMNS, as_csv=wants_csv(request, f))
 
 
 @router.get("/{anomaly_id}", response_model=AnomalyFeature, response_class=GeoJSONResponse,

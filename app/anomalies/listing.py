@@ -1,10 +1,16 @@
 """What the public layers' routes share (the anomalies', the roughness's): who may see
-what (the publishing rule), the GeoJSON answer and its paging links."""
+what (the publishing rule), the answer as GeoJSON or CSV (``f=csv`` or ``Accept:
+text/csv``) and its paging links."""
 
 from __future__ import annotations
 
-from fastapi import Request
-from fastapi.responses import JSONResponse
+import csv
+import io
+from collections.abc import Callable, Iterable, Sequence
+from typing import Literal
+
+from fastapi import Query, Request
+from fastapi.responses import JSONResponse, Response
 from starlette.datastructures import URL
 
 from app.anomalies.service import publish_floor
@@ -12,6 +18,24 @@ from app.core.config import Settings
 from app.core.errors import Unauthorized
 
 GEOJSON = "application/geo+json"
+CSV = "text/csv"
+#: The ``f`` parameter of the listings: the answer's format whatever ``Accept`` says.
+Format = Literal["json", "csv"]
+FORMAT_QUERY = Query(description="csv: the page as CSV (RFC 4180), one row a feature with "
+                     "lon and lat columns (the centre) and the start and end; json: GeoJSON. "
+                     "Without it, Accept: text/csv asks for CSV, anything else GeoJSON")
+#: How the CSV answer is documented: its media type and the headers that page it.
+CSV_ANSWER = {
+    "content": {CSV: {"schema": {"type": "string"}}},
+    "headers": {
+        "Link": {"description": "The CSV page's self and, when more match, next links "
+                 "(RFC 8288), as the GeoJSON's links", "required": False,
+                 "schema": {"type": "string"}},
+        "X-Total-Count": {"description": "How many features match (the GeoJSON's "
+                          "numberMatched); on the CSV answer", "required": False,
+                          "schema": {"type": "integer"}},
+    },
+}
 
 
 class GeoJSONResponse(JSONResponse):
@@ -58,11 +82,77 @@ def page_links(request: Request, settings: Settings, *, offset: int, limit: int,
     return links
 
 
-def collection(request: Request, settings: Settings, features: list[dict], *, matched: int,
-               offset: int, limit: int) -> GeoJSONResponse:
-    """A page of features as a GeoJSON FeatureCollection with OGC API Features' paging."""
-    links = page_links(request, settings, offset=offset, limit=limit, returned=len(features),
-                       matched=matched)
+def _quality(accept: str, offer: str) -> float:
+    """The q-value ``accept`` (an Accept header) gives the media type ``offer``: that of its
+    most specific range that matches (type/subtype, type/*, */*), 0 when none does."""
+    kind = offer.split("/")[0]
+    best, best_rank = 0.0, -1
+    for part in accept.split(","):
+        media, *params = (p.strip() for p in part.split(";"))
+        media = media.lower()
+        rank = 2 if media == offer else 1 if media == f"{kind}/*" else 0 if media == "*/*" else -1
+        if rank < 0 or rank < best_rank:
+            continue
+        q = 1.0
+        for p in params:
+            name, _, value = p.partition("=")
+            if name.strip().lower() == "q":
+                try:
+                    q = min(1.0, max(0.0, float(value)))
+                except ValueError:
+                    q = 0.0
+        if rank > best_rank or q > best:
+            best, best_rank = q, rank
+    return best
+
+
+def prefers_csv(accept: str) -> bool:
+    """Whether an Accept header prefers text/csv to GeoJSON and JSON (RFC 9110, section
+    12.5.1: each offer's q-value is its most specific matching range's; ties go to
+    GeoJSON, and an empty header asks for nothing in particular)."""
+    if not accept.strip():
+        return False
+    csv_q = _quality(accept, CSV)
+    return csv_q > 0 and csv_q > max(_quality(accept, GEOJSON),
+                                     _quality(accept, "application/json"))
+
+
+def wants_csv(request: Request, f: Format | None) -> bool:
+    """Whether to answer CSV: ``f`` says so, or, without ``f``, the Accept header prefers it."""
+    if f is not None:
+        return f == "csv"
+    return prefers_csv(request.headers.get("accept", ""))
+
+
+def csv_text(columns: Sequence[str], rows: Iterable[dict]) -> str:
+    """Rows as CSV with a header line (RFC 4180: CRLF line ends, quoted where needed);
+    None is an empty field, booleans are true and false."""
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=list(columns), extrasaction="ignore")
+    writer.writeheader()
+    for r in rows:
+        writer.writerow({k: ("true" if v else "false") if isinstance(v, bool) else v
+                         for k, v in r.items()})
+    return out.getvalue()
+
+
+def collection(request: Request, settings: Settings, objects: Sequence, *, matched: int,
+               offset: int, limit: int, to_feature: Callable[[object], dict],
+               to_row: Callable[[object], dict], columns: Sequence[str],
+               as_csv: bool = False) -> Response:
+    """A page of features as a GeoJSON FeatureCollection with OGC API Features' paging, or,
+    ``as_csv``, as CSV (one row a feature, ``columns``) with the same links in a Link header
+    and numberMatched in X-Total-Count."""
+    media = CSV if as_csv else GEOJSON
+    links = page_links(request, settings, offset=offset, limit=limit, returned=len(objects),
+                       matched=matched, media_type=media)
+    vary = {"Vary": "Accept"}
+    if as_csv:
+        link = ", ".join(f'<{x["href"]}>; rel="{x["rel"]}"; type="{CSV}"' for x in links)
+        return Response(csv_text(columns, (to_row(o) for o in objects)),
+                        media_type=f"{CSV}; charset=utf-8",
+                        headers={**vary, "Link": link, "X-Total-Count": str(matched)})
+    features = [to_feature(o) for o in objects]
     return GeoJSONResponse({"type": "FeatureCollection", "features": features,
                             "numberMatched": matched, "numberReturned": len(features),
-                            "links": links})
+                            "links": links}, headers=vary)

@@ -121,22 +121,49 @@ def end_of(a) -> tuple[float, float]:
     return (a.lat, a.lon) if a.end_lat is None else (a.end_lat, a.end_lon)
 
 
+def properties(a: Anomaly) -> dict:
+    """An anomaly's properties, as every listing shows them (AnomalyProperties)."""
+    return {
+        "id": a.id, "type": a.type, "height_m": round(a.height_m, 4),
+        "length_m": round(a.length_m, 3),
+        "severity_mps2": None if a.severity_mps2 is None else round(a.severity_mps2, 3),
+        "height_resolved": bool(a.height_resolved),
+        "heading_deg": None if a.heading_deg is None else round(a.heading_deg, 1),
+        "observations": a.observations,
+        "devices": a.devices, "confidence": round(a.confidence, 3),
+        "first_seen": public_day(a.first_seen),
+        "last_seen": public_day(a.last_seen),
+        "status": a.status or "active", "misses": a.misses or 0,
+        "last_missed": None if a.last_missed is None else public_day(a.last_missed),
+    }
+
+
 def feature(a: Anomaly, geometry_kind: str = "line") -> dict:
     return {
         "type": "Feature",
         "id": a.id,
         "geometry": geometry(geometry_kind, a.lat, a.lon, start_of(a), end_of(a)),
-        "properties": {
-            "id": a.id, "type": a.type, "height_m": round(a.height_m, 4),
-            "length_m": round(a.length_m, 3),
-            "severity_mps2": None if a.severity_mps2 is None else round(a.severity_mps2, 3),
-            "height_resolved": bool(a.height_resolved),
-            "heading_deg": None if a.heading_deg is None else round(a.heading_deg, 1),
-            "observations": a.observations,
-            "devices": a.devices, "confidence": round(a.confidence, 3),
-            "first_seen": public_day(a.first_seen),
-            "last_seen": public_day(a.last_seen),
-            "status": a.status or "active", "misses": a.misses or 0,
-            "last_missed": None if a.last_missed is None else public_day(a.last_missed),
-        },
+        "properties": properties(a),
     }
+
+
+#: The position columns of a CSV row, first after the id: the centre, then start and end.
+POSITION_COLUMNS = ("lon", "lat", "start_lon", "start_lat", "end_lon", "end_lat")
+
+
+def position_row(lat: float, lon: float, start: tuple[float, float],
+                 end: tuple[float, float]) -> dict:
+    """The position columns of a feature's CSV row (WGS 84 degrees)."""
+    return {"lon": round(lon, 8), "lat": round(lat, 8), "start_lon": round(start[1], 8),
+            "start_lat": round(start[0], 8), "end_lon": round(end[1], 8),
+            "end_lat": round(end[0], 8)}
+
+
+#: The columns of the anomalies' CSV: the id, the positions, then the properties.
+CSV_COLUMNS = ("id", *POSITION_COLUMNS, *(name for name in AnomalyProperties.model_fields
+                                          if name != "id"))
+
+
+def row(a: Anomaly) -> dict:
+    """An anomaly as one CSV row (CSV_COLUMNS)."""
+    return {"id": a.id, **position_row(a.lat, a.lon, start_of(a), end_of(a)), **properties(a)}

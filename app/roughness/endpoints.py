@@ -9,22 +9,36 @@ from fastapi import APIRouter, Path, Query, Request
 
 from app.agencies.deps import READER_UNAUTHORIZED, CurrentAgency, OptionalDevice
 from app.anomalies.endpoints import ANONYMOUS_TOO, GEOMETRY_QUERY
-from app.anomalies.listing import GeoJSONResponse, collection, reader_scope
+from app.anomalies.listing import (
+    CSV_ANSWER,
+    FORMAT_QUERY,
+    Format,
+    GeoJSONResponse,
+    collection,
+    reader_scope,
+    wants_csv,
+)
 from app.anomalies.schemas import GeometryKind
 from app.anomalies.service import parse_bbox, publish_floor
 from app.core.deps import SessionDep, SettingsDep
 from app.core.errors import error_response
 from app.roughness import service
-from app.roughness.schemas import RoughnessCollection, RoughnessFeature, feature
+from app.roughness.schemas import (
+    CSV_COLUMNS,
+    RoughnessCollection,
+    RoughnessFeature,
+    feature,
+    row,
+)
 
 router = APIRouter(prefix="/v1/roughness", tags=["roughness"])
 
 
 @router.get("", response_model=RoughnessCollection, response_class=GeoJSONResponse,
             openapi_extra=ANONYMOUS_TOO,
-            responses={**READER_UNAUTHORIZED,
+            responses={200: CSV_ANSWER, **READER_UNAUTHORIZED,
                        422: error_response("A query parameter is wrong (bbox, limit, offset, "
-                                           "min_observations, mine, geometry)")})
+                                           "min_observations, mine, geometry, f)")})
 def list_roughness(
     request: Request,
     session: SessionDep,
@@ -40,10 +54,12 @@ def list_roughness(
     limit: Annotated[int, Query(ge=1, le=10_000)] = 100,
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
     geometry: Annotated[GeometryKind, GEOMETRY_QUERY] = "line",
-) -> GeoJSONResponse:
+    f: Annotated[Format | None, FORMAT_QUERY] = None,
+):
     """The roughness of the stretches of road in a bounding box, as a GeoJSON
     FeatureCollection of LineStrings, each with its IRI (the median of its trips'), the
-    number of trips and their spread.
+    number of trips and their spread (or CSV: ``f=csv`` or ``Accept: text/csv``, one row a
+    stretch).
 
     Published as the anomalies are: to anyone the stretches covered by trips of at least
     PAVETRACE_PUBLISH_MIN_DEVICES distinct devices (2); to an agency's X-API-Key every
@@ -55,8 +71,9 @@ def list_roughness(
                                             min_observations=min_observations,
                                             min_devices=min_devices, fed_by=fed_by,
                                             limit=limit, offset=offset)
-    return collection(request, settings, [feature(s, geometry) for s in rows],
-                      matched=matched, offset=offset, limit=limit)
+    return collection(request, settings, rows, matched=matched, offset=offset, limit=limit,
+                      to_feature=lambda s: feature(s, geometry), to_row=row,
+                      columns=CSV_COLUMNS, as_csv=wants_csv(request, f))
 
 
 @router.get("/{stretch_id}", response_model=RoughnessFeature, response_class=GeoJSONResponse,

@@ -7,7 +7,15 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
-from app.anomalies.schemas import LineStringGeometry, Link, PointGeometry, geometry, public_day
+from app.anomalies.schemas import (
+    POSITION_COLUMNS,
+    LineStringGeometry,
+    Link,
+    PointGeometry,
+    geometry,
+    position_row,
+    public_day,
+)
 from app.roughness.models import RoughnessStretch
 
 
@@ -59,3 +67,14 @@ def feature(s: RoughnessStretch, geometry_kind: str = "line") -> dict:
                              (s.end_lat, s.end_lon)),
         "properties": properties(s),
     }
+
+
+#: The columns of the roughness's CSV: the id, the positions, then the properties.
+CSV_COLUMNS = ("id", *POSITION_COLUMNS, *(name for name in RoughnessProperties.model_fields
+                                          if name != "id"))
+
+
+def row(s: RoughnessStretch) -> dict:
+    """A stretch as one CSV row (CSV_COLUMNS)."""
+    return {"id": s.id, **position_row(s.lat, s.lon, (s.start_lat, s.start_lon),
+                                       (s.end_lat, s.end_lon)), **properties(s)}

@@ -222,6 +222,10 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
     call("GET", "/v1/anomalies/987654321")
     call("GET", "/v1/anomalies/abc")
     call("GET", f"/v1/anomalies/{anomaly_id}?geometry=point")
+    call("GET", f"/v1/anomalies?bbox={BOX}&limit=1&f=csv", headers=agency)
+    assert answers[-1].headers["content-type"].startswith("text/csv")
+    call("GET", f"/v1/anomalies?bbox={BOX}&status=all", headers={"Accept": "text/csv"})
+    call("GET", f"/v1/anomalies?bbox={BOX}&status=fixed&f=pdf")
 
     # roughness: as the anomalies
     stretch_id, lone_stretch = _stretches(client)
@@ -235,6 +239,8 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
     call("GET", "/v1/roughness?bbox=7,45,6,46")
     call("GET", f"/v1/roughness?bbox={BOX}&limit=0&geometry=curve")
     call("GET", f"/v1/roughness/{stretch_id}")
+    call("GET", f"/v1/roughness?bbox={BOX}&limit=1&f=csv", headers=agency)
+    assert answers[-1].headers["content-type"].startswith("text/csv")
     call("GET", f"/v1/roughness/{lone_stretch}")
     assert answers[-1].status_code == 404
     call("GET", f"/v1/roughness/{lone_stretch}", headers=agency)
@@ -406,8 +412,9 @@ def test_the_document_names_the_service_error_model(spec):
     upload = spec["paths"]["/v1/trips"]["post"]["responses"]
     assert upload["503"]["headers"]["Retry-After"]["required"] is True
     assert "Location" in upload["202"]["headers"]
-    geo = spec["paths"]["/v1/anomalies"]["get"]["responses"]["200"]["content"]
-    assert set(geo) == {"application/geo+json"}
+    for layer in ("/v1/anomalies", "/v1/roughness"):
+        geo = spec["paths"][layer]["get"]["responses"]["200"]["content"]
+        assert set(geo) == {"application/geo+json", "text/csv"}
 
 
 def test_vehicle_and_trip_figures_are_named_for_what_they_are(spec):
