@@ -6,13 +6,26 @@ from fastapi import APIRouter, Path, Query, Request
 
 from app.agencies.deps import READER_UNAUTHORIZED, CurrentAgency, OptionalDevice
 from app.anomalies import service
-from app.anomalies.listing import GEOJSON, GeoJSONResponse, collection, own_url, reader_scope
+from app.anomalies.listing import (
+    CSV_ANSWER,
+    FORMAT_QUERY,
+    GEOJSON,
+    Format,
+    GeoJSONResponse,
+    collection,
+    own_url,
+    reader_scope,
+    wants_csv,
+)
+from app.anomalies.schemas import CSV_COLUMNS as ANOMALY_COLUMNS
 from app.anomalies.schemas import (
     AnomalyCollection,
     AnomalyFeature,
     AnomalyType,
     GeometryKind,
+    StatusQuery,
     feature,
+    row,
 )
 from app.core.deps import SessionDep, SettingsDep
 from app.core.errors import error_response
@@ -32,9 +45,9 @@ router = APIRouter(prefix="/v1/anomalies", tags=["anomalies"])
 
 @router.get("", response_model=AnomalyCollection, response_class=GeoJSONResponse,
             openapi_extra=ANONYMOUS_TOO,
-            responses={**READER_UNAUTHORIZED,
+            responses={200: CSV_ANSWER, **READER_UNAUTHORIZED,
                        422: error_response("A query parameter is wrong (bbox, type, limit, "
-                                           "offset, min_observations, mine, geometry)")})
+                                           "offset, min_observations, mine, geometry, status, f)")})
 def list_anomalies(
     request: Request,
     session: SessionDep,
@@ -51,8 +64,13 @@ def list_anomalies(
     limit: Annotated[int, Query(ge=1, le=10_000)] = 100,
     offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
     geometry: Annotated[GeometryKind, GEOMETRY_QUERY] = "line",
-) -> GeoJSONResponse:
-    """The road anomalies in a bounding box, as a GeoJSON FeatureCollection.
+    status: Annotated[StatusQuery, Query(
+        description="current (the default): active and possibly_repaired; all: any, the "
+        "repaired included; or one status")] = "current",
+    f: Annotated[Format | None, FORMAT_QUERY] = None,
+):
+    """The road anomalies in a bounding box, as a GeoJSON FeatureCollection (or CSV: ``f=csv``
+    or ``Accept: text/csv``, one row a feature).
 
     Anyone sees the published ones: seen by trips of at least PAVETRACE_PUBLISH_MIN_DEVICES
     distinct devices (2). An agency's X-API-Key shows every anomaly, however few devices
@@ -64,9 +82,11 @@ def list_anomalies(
     rows, matched = service.query_anomalies(session=session, bbox=box, type_=type,
                                             min_observations=min_observations,
                                             min_devices=min_devices, fed_by=fed_by,
+                                            statuses=service.statuses_for(status),
                                             limit=limit, offset=offset)
-    return collection(request, settings, [feature(a, geometry) for a in rows],
-                      matched=matched, offset=offset, limit=limit)
+    return collection(request, settings, rows, matched=matched, offset=offset, limit=limit,
+                      to_feature=lambda a: feature(a, geometry), to_row=row,
+                      columns=ANOMALY_COLUMNS, as_csv=wants_csv(request, f))
 
 
 @router.get("/{anomaly_id}", response_model=AnomalyFeature, response_class=GeoJSONResponse,

@@ -11,6 +11,9 @@ from app.anomalies.models import Anomaly
 from app.core.db import as_utc
 
 AnomalyType = Literal["speed_bump", "pothole"]
+AnomalyStatus = Literal["active", "possibly_repaired", "repaired"]
+#: The ``status`` parameter of the listing: ``current`` all but the repaired.
+StatusQuery = Literal["current", "active", "possibly_repaired", "repaired", "all"]
 #: What a feature's geometry is: the segment of road (a LineString from start to end, the
 #: default) or its centre (a Point).
 GeometryKind = Literal["line", "point"]
@@ -70,6 +73,15 @@ class AnomalyProperties(BaseModel):
                              "finer time would be the moment one driver passed")
     last_seen: date = Field(description="The day (UTC, ISO 8601) a trip last saw it, rounded "
                             "down to the day as first_seen")
+    status: AnomalyStatus = Field(
+        description="active; possibly_repaired when most of its last 5 passes (trips that "
+        "drove over it in its direction, where their profile could be trusted) did not "
+        "detect it, at least 3; repaired when the last 5 all did not, from at least 2 "
+        "devices (left out of the listing unless status=all or status=repaired)")
+    misses: int = Field(description="Trips that drove over it in its direction without "
+                        "detecting it")
+    last_missed: date | None = Field(description="The day (UTC) a trip last drove over it "
+                                     "without detecting it; null when none did")
 
 
 class AnomalyFeature(BaseModel):
@@ -109,20 +121,49 @@ def end_of(a) -> tuple[float, float]:
     return (a.lat, a.lon) if a.end_lat is None else (a.end_lat, a.end_lon)
 
 
+def properties(a: Anomaly) -> dict:
+    """An anomaly's properties, as every listing shows them (AnomalyProperties)."""
+    return {
+        "id": a.id, "type": a.type, "height_m": round(a.height_m, 4),
+        "length_m": round(a.length_m, 3),
+        "severity_mps2": None if a.severity_mps2 is None else round(a.severity_mps2, 3),
+        "height_resolved": bool(a.height_resolved),
+        "heading_deg": None if a.heading_deg is None else round(a.heading_deg, 1),
+        "observations": a.observations,
+        "devices": a.devices, "confidence": round(a.confidence, 3),
+        "first_seen": public_day(a.first_seen),
+        "last_seen": public_day(a.last_seen),
+        "status": a.status or "active", "misses": a.misses or 0,
+        "last_missed": None if a.last_missed is None else public_day(a.last_missed),
+    }
+
+
 def feature(a: Anomaly, geometry_kind: str = "line") -> dict:
     return {
         "type": "Feature",
         "id": a.id,
         "geometry": geometry(geometry_kind, a.lat, a.lon, start_of(a), end_of(a)),
-        "properties": {
-            "id": a.id, "type": a.type, "height_m": round(a.height_m, 4),
-            "length_m": round(a.length_m, 3),
-            "severity_mps2": None if a.severity_mps2 is None else round(a.severity_mps2, 3),
-            "height_resolved": bool(a.height_resolved),
-            "heading_deg": None if a.heading_deg is None else round(a.heading_deg, 1),
-            "observations": a.observations,
-            "devices": a.devices, "confidence": round(a.confidence, 3),
-            "first_seen": public_day(a.first_seen),
-            "last_seen": public_day(a.last_seen),
-        },
+        "properties": properties(a),
     }
+
+
+#: The position columns of a CSV row, first after the id: the centre, then start and end.
+POSITION_COLUMNS = ("lon", "lat", "start_lon", "start_lat", "end_lon", "end_lat")
+
+
+def position_row(lat: float, lon: float, start: tuple[float, float],
+                 end: tuple[float, float]) -> dict:
+    """The position columns of a feature's CSV row (WGS 84 degrees)."""
+    return {"lon": round(lon, 8), "lat": round(lat, 8), "start_lon": round(start[1], 8),
+            "start_lat": round(start[0], 8), "end_lon": round(end[1], 8),
+            "end_lat": round(end[0], 8)}
+
+
+#: The columns of the anomalies' CSV: the id, the positions, then the properties.
+CSV_COLUMNS = ("id", *POSITION_COLUMNS, *(name for name in AnomalyProperties.model_fields
+                                          if name != "id"))
+
+
+def row(a: Anomaly) -> dict:
+    """An anomaly as one CSV row (CSV_COLUMNS)."""
+    return {"id": a.id, **position_row(a.lat, a.lon, start_of(a), end_of(a)), **properties(a)}
