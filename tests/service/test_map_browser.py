@@ -24,10 +24,12 @@ import httpx
 import numpy as np
 import pytest
 from playwright.sync_api import Page, sync_playwright
+from sqlalchemy import text
 
 from app.anomalies.geo import distance_m
 from app.cli import main
 from app.core.config import Settings
+from app.core.db import make_engine
 from app.fleet.run import town_bbox
 from app.plotting import iri_colour
 from app.simulator.town import town
@@ -84,7 +86,8 @@ def served(tmp_path_factory):
             assert main(["fleet", "--server", base, "--seed", str(SEED), *FLEET_ARGS]) == 0
         assert "4 trips processed (0 failed)" in printed.getvalue()
         streets = town(SEED, streets=SHORT_TOWN["streets"], length_m=SHORT_TOWN["street_m"])
-        yield base, client, SimpleNamespace(streets=streets, bbox=town_bbox(streets))
+        yield base, client, SimpleNamespace(streets=streets, bbox=town_bbox(streets),
+                                            database_url=settings.database_url)
 
 
 @pytest.fixture(scope="module")
@@ -244,7 +247,34 @@ def test_a_click_shows_the_anomalys_properties_and_its_profile(served, browser, 
     page.wait_for_function("getComputedStyle(document.querySelector('.leaflet-popup'))"
                            ".opacity === '1'")  # the popup's fade-in is over
     page.screenshot(path=str(artifacts / "map-details.png"))
+    # the map moves (and loads its view again): the details stay open
+    loads = page.evaluate("window.pavetrace.loads")
+    page.evaluate("window.pavetrace.map.panBy([80, 40], {animate: false})")
+    page.wait_for_function(f"window.pavetrace.loads > {loads}")
+    assert popup.is_visible()
+    assert f"speed bump {feature['id']}" in popup.inner_text()
     page.close()
+
+
+def test_a_possibly_repaired_anomaly_is_drawn_faded(served, browser):
+    base, client, town_ = served
+    first = client.get("/v1/anomalies", params={"bbox": town_.bbox}).json()["features"][0]
+    engine = make_engine(town_.database_url)
+    status = text("UPDATE anomalies SET status = :status WHERE id = :id")
+    try:
+        with engine.begin() as conn:
+            conn.execute(status, {"status": "possibly_repaired", "id": first["id"]})
+        page, _ = _open(browser, base)
+        faded = page.locator(".pt-symbol.pt-faded[data-id]")
+        assert [e.get_attribute("data-id") for e in faded.all()] == [str(first["id"])]
+        assert "possibly repaired" in page.locator(".pt-legend").inner_text()
+        page.locator(f'.pt-symbol[data-id="{first["id"]}"]').click()
+        assert "possibly repaired" in page.locator(".leaflet-popup-content").inner_text()
+        page.close()
+    finally:
+        with engine.begin() as conn:
+            conn.execute(status, {"status": "active", "id": first["id"]})
+        engine.dispose()
 
 
 def test_a_link_keeps_the_view_and_zoomed_out_too_far_the_count_says_why(served, browser):

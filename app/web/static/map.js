@@ -29,7 +29,8 @@
   L.control.scale({ imperial: false }).addTo(map);
   const roughness = L.layerGroup().addTo(map);
   const anomalies = L.layerGroup().addTo(map);
-  const state = { roughnessServed: true, controller: null };
+  const state = { roughnessServed: true, controller: null, anomalies: new Map(),
+    stretches: new Map(), loads: 0 };
 
   function box(html, position, className) {
     const control = L.control({ position });
@@ -44,7 +45,8 @@
   function drawLegend() {
     const symbol = (type) => `<div><span class="pt-symbol pt-${type}"></span>${NAMES[type]}s</div>`;
     let html = "<h4>Anomalies</h4>" + symbol("speed_bump") + symbol("pothole") +
-      "<div>size: height (or jolt felt)</div>";
+      "<div>size: height (or jolt felt)</div>" +
+      '<div><span class="pt-symbol pt-pothole pt-faded"></span>possibly repaired</div>';
     if (state.roughnessServed) {
       html += "<h4>Roughness, IRI (m/km)</h4>" + IRI_CLASSES.map(([, colour, label]) =>
         `<div><span class="pt-ramp" style="background:${colour}"></span>${label}</div>`).join("");
@@ -65,6 +67,8 @@
     iri_m_per_km: ["IRI", (v) => `${v.toFixed(1)} m/km`],
     spread: ["spread of its trips", (v) => `${v.toFixed(1)} m/km`],
     heading_deg: ["heading", (v) => `${Math.round(v)}°`],
+    status: ["status", (v) => v.replace(/_/g, " ")],
+    misses: ["trips over it that felt nothing", String],
   };
   // a stretch of road is metres long, and seen by trips
   const STRETCH_SHOWN = { ...SHOWN, length_m: ["length", (v) => `${Math.round(v)} m`] };
@@ -103,32 +107,56 @@
     return Math.round(Math.min(30, Math.max(10, size)));
   }
 
-  function addAnomaly(feature) {
+  // An anomaly's layers: its segment of road (when it is a LineString) and its symbol.
+  function drawAnomaly(feature) {
     const p = feature.properties;
     const popup = () => anomalyPopup(feature);
+    const layers = [];
     if (feature.geometry.type === "LineString") {
-      L.geoJSON(feature, { style: { color: COLOURS[p.type], weight: 4 } })
-        .bindPopup(popup, { minWidth: 420, maxWidth: 460 }).addTo(anomalies);
+      layers.push(L.geoJSON(feature, { style: { color: COLOURS[p.type], weight: 4 } })
+        .bindPopup(popup, { minWidth: 420, maxWidth: 460 }));
     }
     const size = symbolSize(p);
+    const classes = `pt-symbol pt-${p.type}${p.status === "possibly_repaired" ? " pt-faded" : ""}`;
     const icon = L.divIcon({ className: "", iconSize: [size, size],
-      html: `<div class="pt-symbol pt-${p.type}" style="width:${size}px;height:${size}px"
+      html: `<div class="${classes}" style="width:${size}px;height:${size}px"
         data-id="${escape(feature.id)}"></div>` });
     const marker = L.marker(centre(feature.geometry), { icon, title: NAMES[p.type] });
     marker.feature = feature;
-    marker.bindPopup(popup, { minWidth: 420, maxWidth: 460 }).addTo(anomalies);
+    layers.push(marker.bindPopup(popup, { minWidth: 420, maxWidth: 460 }));
+    return layers;
   }
 
   function iriColour(iri) {
     return IRI_CLASSES.find(([upper]) => iri < upper)[1];
   }
 
-  function addStretch(feature) {
+  function drawStretch(feature) {
     const p = feature.properties;
     const style = { color: iriColour(p.iri_m_per_km), weight: 6, opacity: 0.85,
       className: "pt-stretch" };
-    L.geoJSON(feature, { style })
-      .bindPopup(`<h4>Roughness</h4>${table(p, STRETCH_SHOWN)}`).addTo(roughness);
+    return [L.geoJSON(feature, { style })
+      .bindPopup(`<h4>Roughness</h4>${table(p, STRETCH_SHOWN)}`)];
+  }
+
+  // The features drawn in a group, by id: a reload keeps those still the same (and a popup
+  // open on one, which the map's pan to show it would otherwise close), draws the new and
+  // the changed ones, and takes away the others.
+  function update(group, drawn, features, draw) {
+    const now = new Map(features.map((f) => [f.id, JSON.stringify(f)]));
+    for (const [id, entry] of drawn) {
+      if (now.get(id) !== entry.json) {
+        entry.layers.forEach((layer) => group.removeLayer(layer));
+        drawn.delete(id);
+      }
+    }
+    for (const f of features) {
+      if (!drawn.has(f.id)) {
+        const layers = draw(f);
+        layers.forEach((layer) => group.addLayer(layer));
+        drawn.set(f.id, { json: now.get(f.id), layers });
+      }
+    }
   }
 
   // Every page of a layer's features in the box, following the next links; null when the
@@ -166,16 +194,15 @@
         fetchAll("v1/anomalies", bbox, controller.signal),
         state.roughnessServed ? fetchAll("v1/roughness", bbox, controller.signal) : null,
       ]);
-      anomalies.clearLayers();
-      roughness.clearLayers();
       if (stretches === null && state.roughnessServed) {
         state.roughnessServed = false; // this service has no roughness layer
         drawLegend();
       }
       const problem = (found && found.error) || (stretches && stretches.error);
-      (found && found.features || []).forEach(addAnomaly);
-      (stretches && stretches.features || []).forEach(addStretch);
+      update(anomalies, state.anomalies, (found && found.features) || [], drawAnomaly);
+      update(roughness, state.stretches, (stretches && stretches.features) || [], drawStretch);
       showCount(found, stretches, problem);
+      state.loads += 1;
       document.body.dataset.state = "ready";
     } catch (err) {
       if (err.name === "AbortError") return;
@@ -201,5 +228,7 @@
   drawLegend();
   load();
   // for people and tests at the browser's console
-  window.pavetrace = { map, anomalies, roughness, reload: load };
+  window.pavetrace = {
+    map, anomalies, roughness, reload: load, get loads() { return state.loads; },
+  };
 })();
