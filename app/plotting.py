@@ -186,7 +186,7 @@ def _stabilization(ax, pic: TripPicture) -> None:
                        label=f"SSI-Cov's body mode {d.chosen_frequency_hz:.2f} Hz")
         ax.set_ylim(0, float(np.max(d.order)) + 2)
     else:
-        ax.text(0.5, 0.6, "no stabilization diagram\n(the car was not identified here,\n"
+        ax.text(0.64, 0.6, "no stabilization diagram\n(the car was not identified here,\n"
                 "or the trip was stored without it)", ha="center", va="center", fontsize=8,
                 transform=ax.transAxes, color="0.4")
     if car.source == "recording" and np.isfinite(car.identified_frequency_hz):
