@@ -256,6 +256,25 @@ def test_a_click_shows_the_anomalys_properties_and_its_profile(served, browser, 
     page.close()
 
 
+def test_without_a_roughness_route_the_layer_is_simply_absent(served, browser):
+    """A service without /v1/roughness (404): the anomalies alone, no error shown."""
+    base, client, town_ = served
+    page = browser.new_page(viewport=VIEWPORT)
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.route("**/v1/roughness?*", lambda route: route.fulfill(
+        status=404, content_type="application/json", body='{"detail": "Not Found"}'))
+    page.goto(base + "/")
+    page.wait_for_function("document.body.dataset.state === 'ready'")
+    n = client.get("/v1/anomalies", params={"bbox": town_.bbox}).json()["numberMatched"]
+    assert page.locator(".pt-count").inner_text() == f"{n} anomalies shown"
+    assert page.locator(".pt-count.pt-warn").count() == 0
+    assert "Roughness" not in page.locator(".pt-legend").inner_text()
+    assert page.evaluate("window.pavetrace.roughness.getLayers().length") == 0
+    assert errors == []
+    page.close()
+
+
 def test_a_possibly_repaired_anomaly_is_drawn_faded(served, browser):
     base, client, town_ = served
     first = client.get("/v1/anomalies", params={"bbox": town_.bbox}).json()["features"][0]
