@@ -179,10 +179,18 @@ def upload_rate(base: str, template: str, clients: int, per_client: int) -> floa
     return clients * per_client / elapsed
 
 
-def insert_anomalies(url: str, n: int, seed: int = 1) -> None:
-    """Insert ``n`` anomalies uniformly over 200 km x 200 km around CENTRE, directly."""
-    from sqlalchemy import insert
+def _segments(rng, lat, lon, length_m):
+    """Start and end (lat, lon) of segments of ``length_m`` centred on (lat, lon), along
+    random headings."""
+    heading = rng.uniform(0, 2 * np.pi, lat.size)
+    dn = 0.5 * length_m * np.cos(heading) / M_PER_DEG
+    de = 0.5 * length_m * np.sin(heading) / (M_PER_DEG * np.cos(np.radians(CENTRE[0])))
+    return lat - dn, lon - de, lat + dn, lon + de, np.degrees(heading)
 
+
+def insert_anomalies(url: str, n: int, seed: int = 1) -> None:
+    """Insert ``n`` anomalies uniformly over 200 km x 200 km around CENTRE, directly: segments
+    of 0.8 m along random headings."""
     from app.anomalies.models import Anomaly
     from app.core.db import make_engine
 
@@ -190,24 +198,64 @@ def insert_anomalies(url: str, n: int, seed: int = 1) -> None:
     half = 100_000.0
     lat = CENTRE[0] + rng.uniform(-half, half, n) / M_PER_DEG
     lon = CENTRE[1] + rng.uniform(-half, half, n) / (M_PER_DEG * np.cos(np.radians(CENTRE[0])))
+    slat, slon, elat, elon, heading = _segments(rng, lat, lon, 0.8)
     kind = np.where(rng.random(n) < 0.5, "speed_bump", "pothole")
     height = np.where(kind == "speed_bump", 1, -1) * rng.uniform(0.02, 0.1, n)
     obs = rng.integers(1, 20, n)
     now = datetime.now(UTC)
     engine = make_engine(url)
+    cols = ("type", "lat", "lon", "start_lat", "start_lon", "end_lat", "end_lon", "heading_deg",
+            "accuracy_m", "detection_accuracy_m", "height_m", "length_m", "confidence",
+            "observations", "devices", "first_seen", "last_seen", "updated_at")
+
+    def values(i: int) -> tuple:
+        return (str(kind[i]), float(lat[i]), float(lon[i]), float(slat[i]), float(slon[i]),
+                float(elat[i]), float(elon[i]), float(heading[i]), 3.0, 5.0, float(height[i]),
+                0.8, 0.9, int(obs[i]), max(1, int(obs[i]) // 2), now, now, now)
+
+    _insert(engine, url, "anomalies", Anomaly, cols, values, n)
+    engine.dispose()
+
+
+def insert_stretches(url: str, n: int, seed: int = 3) -> None:
+    """Insert ``n`` roughness stretches of 100 m uniformly over the same region, directly."""
+    from app.core.db import make_engine
+    from app.roughness.models import RoughnessStretch
+
+    rng = np.random.default_rng(seed)
+    half = 100_000.0
+    lat = CENTRE[0] + rng.uniform(-half, half, n) / M_PER_DEG
+    lon = CENTRE[1] + rng.uniform(-half, half, n) / (M_PER_DEG * np.cos(np.radians(CENTRE[0])))
+    slat, slon, elat, elon, heading = _segments(rng, lat, lon, 100.0)
+    iri = rng.uniform(1.0, 8.0, n)
+    obs = rng.integers(1, 20, n)
+    now = datetime.now(UTC)
+    engine = make_engine(url)
+    cols = ("lat", "lon", "start_lat", "start_lon", "end_lat", "end_lon", "heading_deg",
+            "length_m", "iri_m_per_km", "spread_m_per_km", "observations", "devices",
+            "first_seen", "last_seen", "updated_at")
+
+    def values(i: int) -> tuple:
+        return (float(lat[i]), float(lon[i]), float(slat[i]), float(slon[i]), float(elat[i]),
+                float(elon[i]), float(heading[i]), 100.0, float(iri[i]), 0.4, int(obs[i]),
+                max(1, int(obs[i]) // 2), now, now, now)
+
+    _insert(engine, url, "roughness_stretches", RoughnessStretch, cols, values, n)
+    engine.dispose()
+
+
+def _insert(engine, url: str, table: str, model, cols: tuple, values, n: int) -> None:
+    """Rows ``values(i)`` for i < n into ``table``: COPY on PostgreSQL, batches on SQLite."""
+    from sqlalchemy import insert
+
     if url.startswith("postgresql"):
-        cols = ("type", "lat", "lon", "accuracy_m", "detection_accuracy_m", "height_m",
-                "length_m", "confidence", "observations", "devices", "first_seen", "last_seen",
-                "updated_at")
         raw = engine.raw_connection()
         try:
             cur = raw.cursor()
-            with cur.copy(f"COPY anomalies ({', '.join(cols)}) FROM STDIN") as copy:
+            with cur.copy(f"COPY {table} ({', '.join(cols)}) FROM STDIN") as copy:
                 for i in range(n):
-                    copy.write_row((kind[i], float(lat[i]), float(lon[i]), 3.0, 5.0,
-                                    float(height[i]), 0.8, 0.9, int(obs[i]),
-                                    max(1, int(obs[i]) // 2), now, now, now))
-            cur.execute("ANALYZE anomalies")
+                    copy.write_row(values(i))
+            cur.execute(f"ANALYZE {table}")
             raw.commit()
         finally:
             raw.close()
@@ -215,18 +263,13 @@ def insert_anomalies(url: str, n: int, seed: int = 1) -> None:
         with engine.begin() as conn:
             step = 50_000
             for i0 in range(0, n, step):
-                conn.execute(insert(Anomaly), [
-                    {"type": str(kind[i]), "lat": float(lat[i]), "lon": float(lon[i]),
-                     "accuracy_m": 3.0, "detection_accuracy_m": 5.0, "height_m": float(height[i]),
-                     "length_m": 0.8, "confidence": 0.9, "observations": int(obs[i]),
-                     "devices": max(1, int(obs[i]) // 2), "first_seen": now, "last_seen": now,
-                     "updated_at": now}
-                    for i in range(i0, min(n, i0 + step))])
+                conn.execute(insert(model), [dict(zip(cols, values(i), strict=True))
+                                             for i in range(i0, min(n, i0 + step))])
             conn.exec_driver_sql("ANALYZE")
-    engine.dispose()
 
 
-def bbox_latency(base: str, size_m: float, n: int, seed: int = 2) -> tuple[float, float, float]:
+def bbox_latency(base: str, size_m: float, n: int, seed: int = 2, path: str = "/v1/anomalies"
+                 ) -> tuple[float, float, float]:
     rng = np.random.default_rng(seed)
     coslat = np.cos(np.radians(CENTRE[0]))
     times, matched = [], []
@@ -240,7 +283,7 @@ def bbox_latency(base: str, size_m: float, n: int, seed: int = 2) -> tuple[float
             h_lon = size_m / 2 / (M_PER_DEG * coslat)
             bbox = f"{lon - h_lon:.6f},{lat - h_lat:.6f},{lon + h_lon:.6f},{lat + h_lat:.6f}"
             t0 = time.perf_counter()
-            r = c.get("/v1/anomalies", params={"bbox": bbox})
+            r = c.get(path, params={"bbox": bbox})
             times.append(time.perf_counter() - t0)
             assert r.status_code == 200, r.text
             matched.append(r.json()["numberMatched"])
@@ -337,6 +380,40 @@ def run_backend(kind: str, args, template: str, tmp: Path, logs: Path) -> dict:
     return out
 
 
+def bbox_only(kind: str, args, tmp: Path, logs: Path) -> dict:
+    """Only the bounding-box latencies, of the anomalies and of the roughness layer, over
+    ``args.anomalies`` anomalies and ``args.stretches`` stretches (no uploads, no worker)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("PAVETRACE_BROKER_URL", None)
+    name = f"pavetrace_bench_bbox_{os.getpid()}"
+    url = f"sqlite:///{tmp / 'bbox.sqlite3'}" if kind == "sqlite" else fresh_postgres(name)
+    env.update(PAVETRACE_DATABASE_URL=url)
+    migrate(url=url)
+    out: dict = {"backend": kind}
+    try:
+        t0 = time.perf_counter()
+        insert_anomalies(url, args.anomalies)
+        insert_stretches(url, args.stretches)
+        out["insert_s"] = time.perf_counter() - t0
+        server = Server(env, 1, logs / f"{kind}-bbox-server.log")
+        try:
+            for layer in ("anomalies", "roughness"):
+                for size_name, size in (("block", 200.0), ("city", 20_000.0)):
+                    bbox_latency(base_url(), size, 5, path=f"/v1/{layer}")  # warm up
+                    out[f"{layer}_{size_name}"] = bbox_latency(base_url(), size, args.queries,
+                                                               path=f"/v1/{layer}")
+        finally:
+            server.stop()
+    finally:
+        if kind == "postgres":
+            drop_postgres(name)
+    return out
+
+
+def base_url() -> str:
+    return f"http://127.0.0.1:{PORT}"
+
+
 def merge_radius_study(n_cars: int = 4, trips_per_car: int = 4) -> None:
     """How far apart two trips place the same feature, against their GPS accuracies: the
     measurement behind the merge radius 2 sqrt(acc_a^2 + acc_b^2) (clipped to 5..25 m)."""
@@ -398,9 +475,18 @@ def main() -> None:
     p.add_argument("--queries", type=int, default=200)
     p.add_argument("--merge-radius", action="store_true",
                    help="only the measurement behind the merge radius (no server)")
+    p.add_argument("--bbox-only", action="store_true",
+                   help="only the bounding-box latencies of /v1/anomalies and /v1/roughness")
+    p.add_argument("--stretches", type=int, default=100_000,
+                   help="roughness stretches inserted for --bbox-only")
+    p.add_argument("--port", type=int, default=PORT, help="the server's port")
     args = p.parse_args()
+    globals()["PORT"] = args.port
     if args.merge_radius:
         merge_radius_study()
+        return
+    if args.bbox_only:
+        print_bbox_only(args)
         return
     rec, body = one_minute_trip()
     template = json.dumps(body)
@@ -438,6 +524,30 @@ def main() -> None:
     inserted = ", ".join(f"{r['insert_s']:.0f} s" for r in rows)
     print("\n(bbox: the first page of 100 features and numberMatched, over HTTP, one client; "
           f"the anomalies were inserted in {inserted})")
+
+
+def print_bbox_only(args) -> None:
+    logs = Path(tempfile.gettempdir()) / "pavetrace-bench"
+    logs.mkdir(exist_ok=True)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for kind in (["sqlite", "postgres"] if args.backend == "both" else [args.backend]):
+            print(f"running {kind} ...", file=sys.stderr, flush=True)
+            rows.append(bbox_only(kind, args, Path(tmp), logs))
+            print(rows[-1], file=sys.stderr, flush=True)
+    print(f"\nMachine: {machine()}")
+    print(f"{args.anomalies:,} anomalies (0.8 m segments) and {args.stretches:,} roughness "
+          "stretches (100 m) over 200 km x 200 km; the first page of 100 features and "
+          "numberMatched, over HTTP, one client, one API process\n")
+    head = ("| backend | layer | block 200 m: median / p95 (matched) "
+            "| city 20 km: median / p95 (matched) |")
+    print(head)
+    print("|" + "---|" * (head.count("|") - 1))
+    for r in rows:
+        for layer in ("anomalies", "roughness"):
+            b, c = r[f"{layer}_block"], r[f"{layer}_city"]
+            print(f"| {r['backend']} | {layer} | {b[0]:.1f} ms / {b[1]:.1f} ms ({b[2]:.0f}) "
+                  f"| {c[0]:.1f} ms / {c[1]:.1f} ms ({c[2]:.0f}) |")
 
 
 if __name__ == "__main__":

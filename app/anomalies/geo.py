@@ -77,26 +77,31 @@ def local_xy(lat: float, lon: float, lat0: float, lon0: float) -> tuple[float, f
 HEADING_BASE_M = 10.0
 
 
-def heading_along(along_m, lat, lon, at_m: float, base_m: float = HEADING_BASE_M
-                  ) -> float | None:
-    """The direction of travel (degrees clockwise from north) at ``at_m`` along a track
-    given on a distance grid (``along_m`` increasing; NaN positions in gaps): the bearing of
-    the chord from ``at_m - base_m`` to ``at_m + base_m`` (clipped to the track's finite
-    part); None where the chord is shorter than a metre (no finite track either side)."""
-    d = np.asarray(along_m, float)
-    la, lo = np.asarray(lat, float), np.asarray(lon, float)
-    ok = np.isfinite(la) & np.isfinite(lo) & np.isfinite(d)
-    if ok.sum() < 2:
-        return None
-    d, la, lo = d[ok], la[ok], lo[ok]
-    a, b = max(at_m - base_m, d[0]), min(at_m + base_m, d[-1])
-    if b - a < 1.0:
-        return None
-    lat_a, lon_a = float(np.interp(a, d, la)), float(np.interp(a, d, lo))
-    lat_b, lon_b = float(np.interp(b, d, la)), float(np.interp(b, d, lo))
-    if distance_m(lat_a, lon_a, lat_b, lon_b) < 1.0:
-        return None
-    return bearing_deg(lat_a, lon_a, lat_b, lon_b)
+class Track:
+    """A trip's track on its distance grid (``along_m`` increasing; NaN positions in gaps are
+    left out once), for its direction of travel at any place along it."""
+
+    def __init__(self, along_m, lat, lon) -> None:
+        d = np.asarray(along_m, float)
+        la, lo = np.asarray(lat, float), np.asarray(lon, float)
+        ok = np.isfinite(la) & np.isfinite(lo) & np.isfinite(d)
+        self.along, self.lat, self.lon = d[ok], la[ok], lo[ok]
+
+    def heading_at(self, at_m: float, base_m: float = HEADING_BASE_M) -> float | None:
+        """The direction of travel (degrees clockwise from north) at ``at_m``: the bearing of
+        the chord from ``at_m - base_m`` to ``at_m + base_m`` (clipped to the track); None
+        where the chord is shorter than a metre (no track either side)."""
+        d = self.along
+        if d.size < 2:
+            return None
+        a, b = max(at_m - base_m, d[0]), min(at_m + base_m, d[-1])
+        if b - a < 1.0:
+            return None
+        lat_a, lon_a = float(np.interp(a, d, self.lat)), float(np.interp(a, d, self.lon))
+        lat_b, lon_b = float(np.interp(b, d, self.lat)), float(np.interp(b, d, self.lon))
+        if distance_m(lat_a, lon_a, lat_b, lon_b) < 1.0:
+            return None
+        return bearing_deg(lat_a, lon_a, lat_b, lon_b)
 
 
 #: How far apart (degrees) the headings of a pothole's detections may be: potholes lie in

@@ -110,7 +110,7 @@ def passes_over(
     along, lat, lon, t = _track(result, ends, trusted)
     if along.size == 0:
         return []
-    p = result.profile
+    track = geo.Track(result.profile.distance_m, result.profile.lat, result.profile.lon)
     dialect = session.get_bind().dialect.name
     found: dict[int, Anomaly] = {}
     pieces = np.floor((along - along[0]) / QUERY_PIECE_M).astype(int)
@@ -129,7 +129,7 @@ def passes_over(
         i = int(np.argmin(r))
         if r[i] > PASS_RADIUS_M:
             continue
-        heading = geo.heading_along(p.distance_m, p.lat, p.lon, float(along[i]))
+        heading = track.heading_at(float(along[i]))
         if not geo.same_way(a.type, heading, a.heading_deg):
             continue
         out.append(Pass(anomaly_id=a.id, lat=a.lat, lon=a.lon, type=a.type,
@@ -195,8 +195,8 @@ def record_misses(
     detected = set(detected)
     missed = []
     for q in passes:
-        if q.anomaly_id in detected:
-            continue
+        if q.anomaly_id in detected or session.get(Anomaly, q.anomaly_id) is None:
+            continue  # detected, or gone (the trip's own, processed again without it)
         if any(s.type == q.type and geo.same_way(q.type, s.heading_deg, q.heading_deg)
                and geo.distance_m(s.lat, s.lon, q.lat, q.lon) <= radius_m for s in sightings):
             continue

@@ -26,9 +26,10 @@ from app.anomalies.models import Anomaly, AnomalyMiss, Detection
 #: SQLite's R*Tree (made by the migrations, kept by triggers) holds each segment's box as
 #: 32-bit integers of 1e-7 degree (``rtree_i32``): exact at about 1 cm, so it can answer a box
 #: on its own, counts included, without touching the table; its third dimension (0004) is the
-#: anomaly's distinct devices (min = max), so that it answers the published ones on its own,
-#: and its fourth (0007) the rank of its status (STATUS_RANK), so that it leaves the repaired
-#: out on its own too.
+#: anomaly's distinct devices, so that it answers the published ones on its own, and its fourth
+#: (0007) the rank of its status (STATUS_RANK), so that it leaves the repaired out on its own
+#: too. Since 0007 both hold a value v as the interval [2 v, 2 v + 1] (an interval of zero
+#: width in every entry leaves SQLite's R*Tree unsorted; see the migration).
 RTREE_SCALE = 10_000_000
 anomalies_rtree = Table(
     "anomalies_rtree", MetaData(),
@@ -134,10 +135,10 @@ def _rtree_select(bbox: BBox, columns, min_devices: int | None = None,
     r = layer.rtree
     stmt = select(*columns).select_from(r).where(*_in_rtree(bbox, layer))
     if min_devices is not None:
-        stmt = stmt.where(r.c.max_devices >= min_devices)
+        stmt = stmt.where(r.c.max_devices >= 2 * min_devices)
     ranks = _rank_range(statuses)
     if ranks:
-        stmt = stmt.where(r.c.max_status >= ranks[0], r.c.min_status <= ranks[1])
+        stmt = stmt.where(r.c.max_status >= 2 * ranks[0], r.c.min_status <= 2 * ranks[1] + 1)
     return stmt
 
 

@@ -113,7 +113,7 @@ def sightings_from_result(
     """The trip's detections that may be published: not within ``privacy_margin_m`` of the
     trip's start or end, along the road or in a straight line from its first or last fix."""
     ends = trip_ends(result, settings)
-    d, lat, lon = result.profile.distance_m, result.profile.lat, result.profile.lon
+    track = geo.Track(result.profile.distance_m, result.profile.lat, result.profile.lon)
     out = []
     for seq, a in enumerate(result.anomalies):
         if not (math.isfinite(a.lat) and math.isfinite(a.lon)):
@@ -125,7 +125,7 @@ def sightings_from_result(
             extent = {"start_lat": float(a.start_lat), "start_lon": float(a.start_lon),
                       "end_lat": float(a.end_lat), "end_lon": float(a.end_lon)}
         out.append(Sighting(
-            **extent, heading_deg=geo.heading_along(d, lat, lon, float(a.centre_m)),
+            **extent, heading_deg=track.heading_at(float(a.centre_m)),
             seq=seq, type=a.type, lat=float(a.lat), lon=float(a.lon),
             accuracy_m=max(1.0, _finite(a.position_accuracy_m, settings.default_accuracy_m)),
             height_m=float(a.height_m), length_m=float(a.length_m),

@@ -13,7 +13,8 @@ LineString from start to end (generated, GiST-indexed: the bounding-box query fi
 segment that crosses the box though its centre lies outside); on SQLite the R*Tree holds
 the segment's box, and gains a fourth dimension, the status's rank (0 active, 1 possibly
 repaired, 2 repaired), so that the public query, which leaves the repaired out, still
-counts and pages from the R*Tree's nodes alone.
+counts and pages from the R*Tree's nodes alone. Its counting dimensions (devices, status)
+hold [2 v, 2 v + 1], never an interval of zero width (see ``_span``).
 
 Revision ID: 0007
 Revises: 0005
@@ -50,8 +51,17 @@ def _segment_box(row: str) -> str:
     rank = _RANK.format(row)
     return (f"{row}.id, {_e7('min(' + ', '.join(lon) + ')')}, "
             f"{_e7('max(' + ', '.join(lon) + ')')}, {_e7('min(' + ', '.join(lat) + ')')}, "
-            f"{_e7('max(' + ', '.join(lat) + ')')}, {row}.devices, {row}.devices, "
-            f"{rank}, {rank}")
+            f"{_e7('max(' + ', '.join(lat) + ')')}, {_span(row + '.devices')}, "
+            f"{_span(rank)}")
+
+
+def _span(value: str) -> str:
+    """A count's R*Tree interval: [2 v, 2 v + 1], never of zero width. SQLite's R*Tree puts
+    each entry in the child whose volume grows least; were a dimension of zero width in
+    every entry (all anomalies active, or all seen by one device), every volume would be 0,
+    every child would tie, and the tree would no longer sort positions (a 200 m box over
+    10^6 anomalies took 100 ms instead of a few)."""
+    return f"2 * ({value}), 2 * ({value}) + 1"
 
 
 def _segment_rtree() -> None:
@@ -177,7 +187,7 @@ def _roughness() -> None:
             lon = f"{row}.start_lon, {row}.end_lon"
             lat = f"{row}.start_lat, {row}.end_lat"
             return (f"{row}.id, {_e7(f'min({lon})')}, {_e7(f'max({lon})')}, "
-                    f"{_e7(f'min({lat})')}, {_e7(f'max({lat})')}, {row}.devices, {row}.devices")
+                    f"{_e7(f'min({lat})')}, {_e7(f'max({lat})')}, {_span(row + '.devices')}")
 
         op.execute(f"CREATE VIRTUAL TABLE roughness_rtree USING rtree_i32({cols})")
         op.execute("CREATE TRIGGER roughness_rtree_insert AFTER INSERT ON roughness_stretches "

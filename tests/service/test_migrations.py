@@ -196,3 +196,84 @@ def test_postgres_severity_revision_keeps_rows_and_the_gist_index():
         _severity_revision_goes_up_and_down(url)
     finally:
         drop_postgres_database(name)
+
+
+# -- 0007: segments, repaired potholes, roughness ---------------------------------------------
+
+def _segments_revision_goes_up_and_down(url: str) -> None:
+    """An anomaly and its detection stored before 0007 get start = end = centre and no
+    heading; the spatial index finds the segment, follows its extent and its status; the
+    way down keeps the rows and the index."""
+    config = alembic_config(url)
+    command.upgrade(config, "0001")
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        _rows_at_0001(conn)
+    engine.dispose()
+    command.upgrade(config, "0005")
+    command.upgrade(config, "0007")
+    engine = create_engine(url)
+    dialect = engine.dialect.name
+    with engine.begin() as conn:
+        for table in ("anomalies", "detections"):
+            row = conn.execute(text(f"SELECT start_lat, start_lon, end_lat, end_lon, heading_deg "
+                                    f"FROM {table}")).one()
+            assert tuple(row) == (45.1, 7.2, 45.1, 7.2, None)
+        assert conn.execute(text("SELECT status, misses, last_missed FROM anomalies")).one(
+        ) == ("active", 0, None)
+        assert _anomalies_near(conn, dialect, 7.2) == [1]
+        # a segment from 7.2 to 7.215 is found from a box around its far end only
+        conn.execute(text("UPDATE anomalies SET end_lon = 7.215"))
+        box = {"x0": 7.214, "y0": 45.099, "x1": 7.216, "y1": 45.101}
+        if dialect == "sqlite":
+            found = conn.execute(text(
+                "SELECT id FROM anomalies_rtree WHERE max_lon >= :x0 * 1e7 AND min_lon <= :x1 "
+                "* 1e7 AND max_lat >= :y0 * 1e7 AND min_lat <= :y1 * 1e7 AND min_status <= 1"),
+                box).scalars().all()
+            conn.execute(text("UPDATE anomalies SET status = 'repaired'"))
+            # the rank (2) as the interval [4, 5]; the devices (1) as [2, 3]
+            assert tuple(conn.execute(text(
+                "SELECT min_status, max_status, min_devices, max_devices FROM anomalies_rtree"
+            )).one()) == (4, 5, 2, 3)
+        else:
+            found = conn.execute(text("SELECT id FROM anomalies WHERE geom && "
+                                      "ST_MakeEnvelope(:x0, :y0, :x1, :y1, 4326)"),
+                                 box).scalars().all()
+        assert found == [1]
+    engine.dispose()
+    assert _differences(url) == []
+    command.downgrade(config, "0005")
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        assert conn.execute(text("SELECT count(*) FROM detections")).scalar() == 1
+        assert _anomalies_near(conn, dialect, 7.2) == [1]
+        conn.execute(text("UPDATE anomalies SET lon = 7.22"))
+        assert _anomalies_near(conn, dialect, 7.22) == [1]
+    engine.dispose()
+    assert {"anomaly_misses", "roughness_stretches", "roughness_observations"}.isdisjoint(
+        _tables(url))
+    command.upgrade(config, "head")
+    assert _differences(url) == []
+
+
+def _tables(url: str) -> set[str]:
+    engine = create_engine(url)
+    names = set(inspect(engine).get_table_names())
+    engine.dispose()
+    return names
+
+
+def test_sqlite_segments_revision_keeps_rows_and_the_rtree(tmp_path):
+    _segments_revision_goes_up_and_down(f"sqlite:///{tmp_path / 'm7.sqlite3'}")
+
+
+@pytest.mark.postgres
+def test_postgres_segments_revision_keeps_rows_and_the_gist_index():
+    from .conftest import drop_postgres_database, fresh_postgres_database
+
+    name = f"pavetrace_test_migration_0007_{os.getpid()}"
+    url = fresh_postgres_database(name)
+    try:
+        _segments_revision_goes_up_and_down(url)
+    finally:
+        drop_postgres_database(name)
