@@ -256,6 +256,29 @@ def test_a_click_shows_the_anomalys_properties_and_its_profile(served, browser, 
     page.close()
 
 
+def test_the_page_reads_every_page_of_the_answer(served, browser):
+    """Pages of one feature each (the page's requests rewritten to limit=1): the page
+    follows the next links to the last, and shows every anomaly."""
+    base, client, town_ = served
+    page = browser.new_page(viewport=VIEWPORT)
+    asked = []
+
+    def one_a_page(route):
+        url = route.request.url.replace("limit=500", "limit=1")
+        asked.append(url)
+        route.continue_(url=url)
+
+    page.route("**/v1/anomalies?*", one_a_page)
+    page.goto(base + "/")
+    page.wait_for_function("document.body.dataset.state === 'ready'")
+    n = client.get("/v1/anomalies", params={"bbox": town_.bbox}).json()["numberMatched"]
+    assert n >= 2
+    assert len(asked) == n
+    assert len(page.evaluate(MARKERS)) == n
+    assert page.locator(".pt-count").inner_text().startswith(f"{n} anomalies")
+    page.close()
+
+
 def test_without_a_roughness_route_the_layer_is_simply_absent(served, browser):
     """A service without /v1/roughness (404): the anomalies alone, no error shown."""
     base, client, town_ = served
