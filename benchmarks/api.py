@@ -2,6 +2,7 @@
 
     python benchmarks/api.py                 # SQLite (embedded) and PostgreSQL + Redis
     python benchmarks/api.py --backend sqlite --anomalies 100000
+    python benchmarks/api.py --bbox-only     # only the bbox latency of both layers
 
 For each backend it starts the real server (``python -m app.cli serve``) on a fresh
 database, and measures
@@ -10,7 +11,9 @@ database, and measures
    worker (the embedded thread, or one ``pavetrace worker`` process);
 2. the latency (median, 95th percentile) of ``GET /v1/anomalies?bbox=...`` for a city
    block (200 m x 200 m) and a whole city (20 km x 20 km) over 10^6 anomalies inserted
-   directly into the database (uniform over 200 km x 200 km, about 25 per km^2);
+   directly into the database (uniform over 200 km x 200 km, about 25 per km^2, each a
+   segment of 0.8 m); with ``--bbox-only`` that alone, and the same for
+   ``GET /v1/roughness?bbox=...`` over 10^5 stretches of 100 m;
 3. uploads of one-minute trips accepted (202) per second with 1, 8 and 32 concurrent
    clients (on PostgreSQL with no worker running, so that only the API is measured;
    on SQLite the embedded worker keeps processing in the same process, as it would).
