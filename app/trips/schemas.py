@@ -7,6 +7,7 @@ from datetime import datetime
 from typing import Literal
 
 import numpy as np
+import orjson
 from pydantic import AliasChoices, BaseModel, Field
 
 from app.engine.results import TripResult
@@ -287,5 +288,5 @@ def profile_blob(result: TripResult) -> bytes:
 def read_profile_blob(data: bytes) -> dict[str, np.ndarray]:
     """The stored profile (:func:`profile_blob`) back as float arrays, NaN where it held
     null; the columns a trip processed before one was stored are left out."""
-    body = json.loads(zlib.decompress(data))
+    body = orjson.loads(zlib.decompress(data))  # three times as fast as json's
     return {name: np.array(values, dtype=float) for name, values in body.items()}
