@@ -7,15 +7,15 @@ from fastapi import APIRouter, Path, Query, Request
 from app.agencies.deps import READER_UNAUTHORIZED, CurrentAgency, OptionalDevice
 from app.anomalies import service
 from app.anomalies.listing import (
+    ANONYMOUS_TOO,
     CSV_ANSWER,
-    FORMAT_QUERY,
     GEOJSON,
-    Format,
+    GEOMETRY_QUERY,
     GeoJSONResponse,
+    PageDep,
     collection,
     own_url,
     reader_scope,
-    wants_csv,
 )
 from app.anomalies.schemas import CSV_COLUMNS as ANOMALY_COLUMNS
 from app.anomalies.schemas import (
@@ -32,13 +32,6 @@ from app.core.errors import error_response
 
 __all__ = ["GEOJSON", "GeoJSONResponse", "own_url", "router"]
 
-#: Both credentials are optional on the anomaly routes (OpenAPI says so with an empty
-#: requirement): without either, the published anomalies.
-ANONYMOUS_TOO = {"security": [{}]}
-#: The ``geometry`` parameter of every listing.
-GEOMETRY_QUERY = Query(description="line (the default): each feature is the LineString of "
-                       "its segment of road from start to end, in its direction of travel; "
-                       "point: its centre")
 
 router = APIRouter(prefix="/v1/anomalies", tags=["anomalies"])
 
@@ -54,20 +47,11 @@ def list_anomalies(
     settings: SettingsDep,
     agency: CurrentAgency,
     device: OptionalDevice,
-    bbox: Annotated[str, Query(description="minLon,minLat,maxLon,maxLat (WGS 84)",
-                               max_length=200)],
+    page: PageDep,
     type: Annotated[AnomalyType | None, Query()] = None,  # noqa: A002
-    min_observations: Annotated[int | None, Query(ge=1, le=1_000_000)] = None,
-    mine: Annotated[bool, Query(
-        description="Only the anomalies this device's trips fed, published or not (needs "
-        "the device's Authorization: Bearer token)")] = False,
-    limit: Annotated[int, Query(ge=1, le=10_000)] = 100,
-    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
-    geometry: Annotated[GeometryKind, GEOMETRY_QUERY] = "line",
     status: Annotated[StatusQuery, Query(
         description="current (the default): active and possibly_repaired; all: any, the "
         "repaired included; or one status")] = "current",
-    f: Annotated[Format | None, FORMAT_QUERY] = None,
 ):
     """The road anomalies in a bounding box, as a GeoJSON FeatureCollection (or CSV: ``f=csv``
     or ``Accept: text/csv``, one row a feature).
@@ -76,17 +60,15 @@ def list_anomalies(
     distinct devices (2). An agency's X-API-Key shows every anomaly, however few devices
     saw it (``min_observations`` still applies); ``mine=true`` with a device's token shows
     only those that device's trips fed, however few devices saw them."""
-    box = service.parse_bbox(bbox, settings)
-    min_devices, fed_by = reader_scope(settings, agency=agency, device=device, mine=mine,
+    min_devices, fed_by = reader_scope(settings, agency=agency, device=device, mine=page.mine,
                                        what="anomalies")
-    rows, matched = service.query_anomalies(session=session, bbox=box, type_=type,
-                                            min_observations=min_observations,
+    rows, matched = service.query_anomalies(session=session, bbox=page.bbox, type_=type,
+                                            min_observations=page.min_observations,
                                             min_devices=min_devices, fed_by=fed_by,
                                             statuses=service.statuses_for(status),
-                                            limit=limit, offset=offset)
-    return collection(request, settings, rows, matched=matched, offset=offset, limit=limit,
-                      to_feature=lambda a: feature(a, geometry), to_row=row,
-                      columns=ANOMALY_COLUMNS, as_csv=wants_csv(request, f))
+                                            limit=page.limit, offset=page.offset)
+    return collection(request, settings, page, rows, matched=matched, to_feature=feature,
+                      to_row=row, columns=ANOMALY_COLUMNS)
 
 
 @router.get("/{anomaly_id}", response_model=AnomalyFeature, response_class=GeoJSONResponse,

@@ -7,14 +7,18 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Callable, Iterable, Sequence
-from typing import Literal
+from dataclasses import dataclass
+from typing import Annotated, Literal
 
-from fastapi import Query, Request
+from fastapi import Depends, Query, Request
 from fastapi.responses import JSONResponse, Response
 from starlette.datastructures import URL
 
-from app.anomalies.service import publish_floor
+from app.anomalies.repository import BBox
+from app.anomalies.schemas import GeometryKind
+from app.anomalies.service import parse_bbox, publish_floor
 from app.core.config import Settings
+from app.core.deps import SettingsDep
 from app.core.errors import Unauthorized
 
 GEOJSON = "application/geo+json"
@@ -24,6 +28,13 @@ Format = Literal["json", "csv"]
 FORMAT_QUERY = Query(description="csv: the page as CSV (RFC 4180), one row a feature with "
                      "lon and lat columns (the centre) and the start and end; json: GeoJSON. "
                      "Without it, Accept: text/csv asks for CSV, anything else GeoJSON")
+#: Both credentials are optional on the layers' routes (OpenAPI says so with an empty
+#: requirement): without either, the published features.
+ANONYMOUS_TOO = {"security": [{}]}
+#: The ``geometry`` parameter of every listing.
+GEOMETRY_QUERY = Query(description="line (the default): each feature is the LineString of "
+                       "its segment of road from start to end, in its direction of travel; "
+                       "point: its centre")
 #: How the CSV answer is documented: its media type and the headers that page it.
 CSV_ANSWER = {
     "content": {CSV: {"schema": {"type": "string"}}},
@@ -56,6 +67,41 @@ def own_url(request: Request, settings: Settings) -> URL:
     if root and path.startswith(root):
         path = path[len(root):]
     return URL(settings.public_base_url + path + (f"?{query}" if query else ""))
+
+
+@dataclass(frozen=True)
+class Page:
+    """What every layer's listing is asked: the box, the features' least trips, whether only
+    the device's own, the page, the geometry and the format."""
+
+    bbox: BBox
+    min_observations: int | None
+    mine: bool
+    limit: int
+    offset: int
+    geometry: str
+    f: Format | None
+
+
+def page_query(
+    settings: SettingsDep,
+    bbox: Annotated[str, Query(description="minLon,minLat,maxLon,maxLat (WGS 84)",
+                               max_length=200)],
+    min_observations: Annotated[int | None, Query(ge=1, le=1_000_000)] = None,
+    mine: Annotated[bool, Query(
+        description="Only the features this device's trips fed, published or not (needs "
+        "the device's Authorization: Bearer token)")] = False,
+    limit: Annotated[int, Query(ge=1, le=10_000)] = 100,
+    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
+    geometry: Annotated[GeometryKind, GEOMETRY_QUERY] = "line",
+    f: Annotated[Format | None, FORMAT_QUERY] = None,
+) -> Page:
+    """The listing's parameters, the box checked (:func:`app.anomalies.service.parse_bbox`)."""
+    return Page(bbox=parse_bbox(bbox, settings), min_observations=min_observations, mine=mine,
+                limit=limit, offset=offset, geometry=geometry, f=f)
+
+
+PageDep = Annotated[Page, Depends(page_query)]
 
 
 def reader_scope(settings: Settings, *, agency: str | None, device, mine: bool,
@@ -136,23 +182,24 @@ def csv_text(columns: Sequence[str], rows: Iterable[dict]) -> str:
     return out.getvalue()
 
 
-def collection(request: Request, settings: Settings, objects: Sequence, *, matched: int,
-               offset: int, limit: int, to_feature: Callable[[object], dict],
-               to_row: Callable[[object], dict], columns: Sequence[str],
-               as_csv: bool = False) -> Response:
-    """A page of features as a GeoJSON FeatureCollection with OGC API Features' paging, or,
-    ``as_csv``, as CSV (one row a feature, ``columns``) with the same links in a Link header
-    and numberMatched in X-Total-Count."""
+def collection(request: Request, settings: Settings, page: Page, objects: Sequence, *,
+               matched: int, to_feature: Callable[[object, str], dict],
+               to_row: Callable[[object], dict], columns: Sequence[str]) -> Response:
+    """A page of features as a GeoJSON FeatureCollection with OGC API Features' paging
+    (``to_feature`` of each and the page's geometry), or, when the page asks for CSV
+    (:func:`wants_csv`), as CSV (one row a feature, ``columns``) with the same links in a Link
+    header and numberMatched in X-Total-Count."""
+    as_csv = wants_csv(request, page.f)
     media = CSV if as_csv else GEOJSON
-    links = page_links(request, settings, offset=offset, limit=limit, returned=len(objects),
-                       matched=matched, media_type=media)
+    links = page_links(request, settings, offset=page.offset, limit=page.limit,
+                       returned=len(objects), matched=matched, media_type=media)
     vary = {"Vary": "Accept"}
     if as_csv:
         link = ", ".join(f'<{x["href"]}>; rel="{x["rel"]}"; type="{CSV}"' for x in links)
         return Response(csv_text(columns, (to_row(o) for o in objects)),
                         media_type=f"{CSV}; charset=utf-8",
                         headers={**vary, "Link": link, "X-Total-Count": str(matched)})
-    features = [to_feature(o) for o in objects]
+    features = [to_feature(o, page.geometry) for o in objects]
     return GeoJSONResponse({"type": "FeatureCollection", "features": features,
                             "numberMatched": matched, "numberReturned": len(features),
                             "links": links}, headers=vary)

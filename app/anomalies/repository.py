@@ -31,14 +31,16 @@ from app.anomalies.models import Anomaly, AnomalyMiss, Detection
 #: too. Since 0007 both hold a value v as the interval [2 v, 2 v + 1] (an interval of zero
 #: width in every entry leaves SQLite's R*Tree unsorted; see the migration).
 RTREE_SCALE = 10_000_000
-anomalies_rtree = Table(
-    "anomalies_rtree", MetaData(),
-    Column("id", Integer, primary_key=True),
-    Column("min_lon", Integer), Column("max_lon", Integer),
-    Column("min_lat", Integer), Column("max_lat", Integer),
-    Column("min_devices", Integer), Column("max_devices", Integer),
-    Column("min_status", Integer), Column("max_status", Integer),
-)
+
+
+def rtree_table(name: str, *dimensions: str) -> Table:
+    """An R*Tree virtual table as the queries see it: the id, then min_ and max_ of each
+    dimension (made by the migrations; not in the models' metadata)."""
+    return Table(name, MetaData(), Column("id", Integer, primary_key=True),
+                 *(Column(f"{m}_{d}", Integer) for d in dimensions for m in ("min", "max")))
+
+
+anomalies_rtree = rtree_table("anomalies_rtree", "lon", "lat", "devices", "status")
 #: The PostGIS LineString from start to end generated from the columns (made by the
 #: migrations, GiST-indexed).
 anomalies_geom = literal_column("anomalies.geom", type_=Geometry("LINESTRING", srid=4326))
@@ -197,12 +199,6 @@ def candidates(session: Session, bbox: BBox, type_: str) -> list[Anomaly]:
 
 def detections_of(session: Session, anomaly_id: int) -> Sequence[Detection]:
     return session.scalars(select(Detection).where(Detection.anomaly_id == anomaly_id)).all()
-
-
-def fed_by(session: Session, anomaly_id: int, device_id: str) -> bool:
-    """Whether a detection of device ``device_id`` is part of the anomaly."""
-    return session.scalar(select(Detection.id).where(
-        Detection.anomaly_id == anomaly_id, Detection.device_id == device_id).limit(1)) is not None
 
 
 def detections_of_trip(session: Session, trip_id: str) -> Sequence[Detection]:

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 
 import numpy as np
-from sqlalchemy import delete, text
+from sqlalchemy import text
 from sqlalchemy.orm import Session
 
 from app.anomalies import geo, repairs, repository
@@ -57,6 +57,7 @@ from app.anomalies.geo import (  # noqa: F401  (the merge's rules, named here to
 from app.anomalies.models import Anomaly, Detection
 from app.anomalies.privacy import TripEnds, trip_ends  # noqa: F401
 from app.anomalies.schemas import end_of, start_of
+from app.anomalies.support import Support
 from app.core.config import Settings
 from app.core.db import utcnow
 from app.core.errors import InvalidInput, NotFound
@@ -217,31 +218,20 @@ def refresh_anomaly(session: Session, anomaly: Anomaly) -> bool:
     return True
 
 
+#: The anomalies rest on their detections.
+DETECTIONS = Support(feature=Anomaly, row=Detection, feature_id="anomaly_id",
+                     refresh=refresh_anomaly)
+
+
 def remove_trip_detections(*, session: Session, trip_id: str) -> set[int]:
     """Take a trip's detections out of the anomalies (before it is merged again); returns
-    the anomalies it touched. Those left without detections are kept until
-    :func:`drop_empty` so that a reprocessed trip finds its own anomalies (same ids) again."""
-    old = repository.detections_of_trip(session, trip_id)
-    if not old:
-        return set()
-    touched = {d.anomaly_id for d in old}
-    session.execute(delete(Detection).where(Detection.trip_id == trip_id))
-    session.flush()
-    for anomaly_id in sorted(touched):
-        anomaly = session.get(Anomaly, anomaly_id)
-        if anomaly is not None and repository.detections_of(session, anomaly_id):
-            refresh_anomaly(session, anomaly)
-    session.flush()
-    return touched
+    the anomalies it touched (:meth:`Support.remove_trip`)."""
+    return DETECTIONS.remove_trip(session, trip_id)
 
 
 def drop_empty(session: Session, anomaly_ids: set[int]) -> None:
     """Delete the anomalies among ``anomaly_ids`` that no detection supports any more."""
-    for anomaly_id in sorted(anomaly_ids):
-        anomaly = session.get(Anomaly, anomaly_id)
-        if anomaly is not None and not repository.detections_of(session, anomaly_id):
-            session.delete(anomaly)
-    session.flush()
+    DETECTIONS.drop_empty(session, anomaly_ids)
 
 
 def merge_trip_detections(
@@ -389,10 +379,8 @@ def get_anomaly(
     """The anomaly, when the reader may see it: seen by at least ``min_devices`` devices, or
     fed by a detection of ``device_id``. Else 404, with the sentence of an anomaly that does
     not exist (an unpublished one is not told apart)."""
-    anomaly = session.get(Anomaly, anomaly_id)
-    if anomaly is not None and (
-        min_devices is None or anomaly.devices >= min_devices
-        or (device_id is not None and repository.fed_by(session, anomaly_id, device_id))
-    ):
-        return anomaly
-    raise NotFound(f"There is no anomaly {anomaly_id}.", field="anomaly_id")
+    anomaly = DETECTIONS.visible(session, anomaly_id, min_devices=min_devices,
+                                 device_id=device_id)
+    if anomaly is None:
+        raise NotFound(f"There is no anomaly {anomaly_id}.", field="anomaly_id")
+    return anomaly

@@ -5,21 +5,20 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Query, Request
+from fastapi import APIRouter, Path, Request
 
 from app.agencies.deps import READER_UNAUTHORIZED, CurrentAgency, OptionalDevice
-from app.anomalies.endpoints import ANONYMOUS_TOO, GEOMETRY_QUERY
 from app.anomalies.listing import (
+    ANONYMOUS_TOO,
     CSV_ANSWER,
-    FORMAT_QUERY,
-    Format,
+    GEOMETRY_QUERY,
     GeoJSONResponse,
+    PageDep,
     collection,
     reader_scope,
-    wants_csv,
 )
 from app.anomalies.schemas import GeometryKind
-from app.anomalies.service import parse_bbox, publish_floor
+from app.anomalies.service import publish_floor
 from app.core.deps import SessionDep, SettingsDep
 from app.core.errors import error_response
 from app.roughness import service
@@ -45,16 +44,7 @@ def list_roughness(
     settings: SettingsDep,
     agency: CurrentAgency,
     device: OptionalDevice,
-    bbox: Annotated[str, Query(description="minLon,minLat,maxLon,maxLat (WGS 84)",
-                               max_length=200)],
-    min_observations: Annotated[int | None, Query(ge=1, le=1_000_000)] = None,
-    mine: Annotated[bool, Query(
-        description="Only the stretches this device's trips fed, published or not (needs "
-        "the device's Authorization: Bearer token)")] = False,
-    limit: Annotated[int, Query(ge=1, le=10_000)] = 100,
-    offset: Annotated[int, Query(ge=0, le=10_000_000)] = 0,
-    geometry: Annotated[GeometryKind, GEOMETRY_QUERY] = "line",
-    f: Annotated[Format | None, FORMAT_QUERY] = None,
+    page: PageDep,
 ):
     """The roughness of the stretches of road in a bounding box, as a GeoJSON
     FeatureCollection of LineStrings, each with its IRI (the median of its trips'), the
@@ -64,16 +54,14 @@ def list_roughness(
     Published as the anomalies are: to anyone the stretches covered by trips of at least
     PAVETRACE_PUBLISH_MIN_DEVICES distinct devices (2); to an agency's X-API-Key every
     stretch; with ``mine=true`` and a device's token only those its trips fed."""
-    box = parse_bbox(bbox, settings)
-    min_devices, fed_by = reader_scope(settings, agency=agency, device=device, mine=mine,
+    min_devices, fed_by = reader_scope(settings, agency=agency, device=device, mine=page.mine,
                                        what="roughness stretches")
-    rows, matched = service.query_stretches(session=session, bbox=box,
-                                            min_observations=min_observations,
+    rows, matched = service.query_stretches(session=session, bbox=page.bbox,
+                                            min_observations=page.min_observations,
                                             min_devices=min_devices, fed_by=fed_by,
-                                            limit=limit, offset=offset)
-    return collection(request, settings, rows, matched=matched, offset=offset, limit=limit,
-                      to_feature=lambda s: feature(s, geometry), to_row=row,
-                      columns=CSV_COLUMNS, as_csv=wants_csv(request, f))
+                                            limit=page.limit, offset=page.offset)
+    return collection(request, settings, page, rows, matched=matched, to_feature=feature,
+                      to_row=row, columns=CSV_COLUMNS)
 
 
 @router.get("/{stretch_id}", response_model=RoughnessFeature, response_class=GeoJSONResponse,

@@ -3,24 +3,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 from geoalchemy2 import Geometry
-from sqlalchemy import Column, Integer, MetaData, Table, literal_column, select
+from sqlalchemy import literal_column, select
 from sqlalchemy.orm import Session
 
-from app.anomalies.repository import BBox, Layer, bbox_select, find_in_bbox
+from app.anomalies.repository import BBox, Layer, bbox_select, find_in_bbox, rtree_table
 from app.roughness.models import RoughnessObservation, RoughnessStretch
 
 #: SQLite's R*Tree of the stretches (made by the migration 0007, kept by triggers): each
 #: stretch's box in integers of 1e-7 degree and its devices, as the anomalies' R*Tree.
-roughness_rtree = Table(
-    "roughness_rtree", MetaData(),
-    Column("id", Integer, primary_key=True),
-    Column("min_lon", Integer), Column("max_lon", Integer),
-    Column("min_lat", Integer), Column("max_lat", Integer),
-    Column("min_devices", Integer), Column("max_devices", Integer),
-)
+roughness_rtree = rtree_table("roughness_rtree", "lon", "lat", "devices")
 #: The PostGIS LineString from start to end (made by the migration, GiST-indexed).
 roughness_geom = literal_column("roughness_stretches.geom",
                                 type_=Geometry("LINESTRING", srid=4326))
@@ -41,20 +33,3 @@ def candidates(session: Session, bbox: BBox) -> list[RoughnessStretch]:
     """Every stretch whose box meets ``bbox``."""
     dialect = session.get_bind().dialect.name
     return list(session.scalars(bbox_select(dialect, bbox, layer=STRETCHES)))
-
-
-def observations_of(session: Session, stretch_id: int) -> Sequence[RoughnessObservation]:
-    return session.scalars(select(RoughnessObservation).where(
-        RoughnessObservation.stretch_id == stretch_id)).all()
-
-
-def observations_of_trip(session: Session, trip_id: str) -> Sequence[RoughnessObservation]:
-    return session.scalars(select(RoughnessObservation).where(
-        RoughnessObservation.trip_id == trip_id)).all()
-
-
-def fed_by(session: Session, stretch_id: int, device_id: str) -> bool:
-    """Whether an observation of device ``device_id`` is part of the stretch."""
-    return session.scalar(select(RoughnessObservation.id).where(
-        RoughnessObservation.stretch_id == stretch_id,
-        RoughnessObservation.device_id == device_id).limit(1)) is not None

@@ -28,12 +28,12 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 
 import numpy as np
-from sqlalchemy import delete
 from sqlalchemy.orm import Session
 
 from app.anomalies import geo
 from app.anomalies.privacy import trip_ends
 from app.anomalies.service import HEADING_TOLERANCE_DEG, lock_cells
+from app.anomalies.support import Support
 from app.core.config import Settings
 from app.core.db import utcnow
 from app.core.errors import NotFound
@@ -139,7 +139,7 @@ def _lock(session: Session, positions) -> None:
 
 def refresh_stretch(session: Session, stretch: RoughnessStretch) -> bool:
     """Recompute a stretch from its observations; delete it when none is left (False)."""
-    rows = sorted(repository.observations_of(session, stretch.id), key=lambda r: r.id)
+    rows = sorted(OBSERVATIONS.rows_of(session, stretch.id), key=lambda r: r.id)
     if not rows:
         session.delete(stretch)
         return False
@@ -163,31 +163,9 @@ def refresh_stretch(session: Session, stretch: RoughnessStretch) -> bool:
     return True
 
 
-def remove_trip_roughness(*, session: Session, trip_id: str) -> set[int]:
-    """Take a trip's observations out of the stretches they fed (each recomputed from those
-    left); returns the stretches touched. Those left with none stay until
-    :func:`drop_empty`, so that a reprocessed trip finds its own stretches again."""
-    old = repository.observations_of_trip(session, trip_id)
-    if not old:
-        return set()
-    touched = {o.stretch_id for o in old}
-    session.execute(delete(RoughnessObservation).where(RoughnessObservation.trip_id == trip_id))
-    session.flush()
-    for stretch_id in sorted(touched):
-        stretch = session.get(RoughnessStretch, stretch_id)
-        if stretch is not None and repository.observations_of(session, stretch_id):
-            refresh_stretch(session, stretch)
-    session.flush()
-    return touched
-
-
-def drop_empty(session: Session, stretch_ids: set[int]) -> None:
-    """Delete the stretches among ``stretch_ids`` that no observation supports any more."""
-    for stretch_id in sorted(stretch_ids):
-        stretch = session.get(RoughnessStretch, stretch_id)
-        if stretch is not None and not repository.observations_of(session, stretch_id):
-            session.delete(stretch)
-    session.flush()
+#: The stretches rest on the trips' observations.
+OBSERVATIONS = Support(feature=RoughnessStretch, row=RoughnessObservation,
+                       feature_id="stretch_id", refresh=refresh_stretch)
 
 
 def merge_trip_roughness(
@@ -195,9 +173,9 @@ def merge_trip_roughness(
 ) -> list[int]:
     """Replace the trip's observations and merge them into stretches of road; returns
     their stretch ids."""
-    old = repository.observations_of_trip(session, trip_id)
+    old = OBSERVATIONS.rows_of_trip(session, trip_id)
     _lock(session, [(s.lat, s.lon) for s in stretches] + [(o.lat, o.lon) for o in old])
-    touched = remove_trip_roughness(session=session, trip_id=trip_id)
+    touched = OBSERVATIONS.remove_trip(session, trip_id)
     ids = []
     for s in stretches:
         box = geo.box_around(s.lat, s.lon, MATCH_ALONG_M)
@@ -225,7 +203,7 @@ def merge_trip_roughness(
         refresh_stretch(session, best)
         session.flush()
         ids.append(best.id)
-    drop_empty(session, touched - set(ids))
+    OBSERVATIONS.drop_empty(session, touched - set(ids))
     return ids
 
 
@@ -233,10 +211,10 @@ def delete_trip_roughness(*, session: Session, trip_id: str) -> set[int]:
     """A deleted trip's stretches leave the roughness: each stretch it fed is recomputed
     from the others' observations, and one left with none is deleted. Returns those
     touched."""
-    old = repository.observations_of_trip(session, trip_id)
+    old = OBSERVATIONS.rows_of_trip(session, trip_id)
     _lock(session, [(o.lat, o.lon) for o in old])
-    touched = remove_trip_roughness(session=session, trip_id=trip_id)
-    drop_empty(session, touched)
+    touched = OBSERVATIONS.remove_trip(session, trip_id)
+    OBSERVATIONS.drop_empty(session, touched)
     return touched
 
 
@@ -257,10 +235,8 @@ def query_stretches(
 def get_stretch(*, session: Session, stretch_id: int, min_devices: int | None = None,
                 device_id: str | None = None) -> RoughnessStretch:
     """The stretch, when the reader may see it (as :func:`app.anomalies.service.get_anomaly`)."""
-    stretch = session.get(RoughnessStretch, stretch_id)
-    if stretch is not None and (
-        min_devices is None or stretch.devices >= min_devices
-        or (device_id is not None and repository.fed_by(session, stretch_id, device_id))
-    ):
-        return stretch
-    raise NotFound(f"There is no roughness stretch {stretch_id}.", field="stretch_id")
+    stretch = OBSERVATIONS.visible(session, stretch_id, min_devices=min_devices,
+                                   device_id=device_id)
+    if stretch is None:
+        raise NotFound(f"There is no roughness stretch {stretch_id}.", field="stretch_id")
+    return stretch

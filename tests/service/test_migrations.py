@@ -186,16 +186,21 @@ def test_sqlite_severity_revision_keeps_rows_and_the_rtree(tmp_path):
     _severity_revision_goes_up_and_down(f"sqlite:///{tmp_path / 'm2.sqlite3'}")
 
 
-@pytest.mark.postgres
-def test_postgres_severity_revision_keeps_rows_and_the_gist_index():
+def _on_a_fresh_postgres(name: str, check) -> None:
+    """``check(url)`` on a fresh PostgreSQL database ``name``, dropped after."""
     from .conftest import drop_postgres_database, fresh_postgres_database
 
-    name = f"pavetrace_test_migration_0002_{os.getpid()}"
     url = fresh_postgres_database(name)
     try:
-        _severity_revision_goes_up_and_down(url)
+        check(url)
     finally:
         drop_postgres_database(name)
+
+
+@pytest.mark.postgres
+def test_postgres_severity_revision_keeps_rows_and_the_gist_index():
+    _on_a_fresh_postgres(f"pavetrace_test_migration_0002_{os.getpid()}",
+                         _severity_revision_goes_up_and_down)
 
 
 # -- 0007: segments, repaired potholes, roughness ---------------------------------------------
@@ -269,11 +274,5 @@ def test_sqlite_segments_revision_keeps_rows_and_the_rtree(tmp_path):
 
 @pytest.mark.postgres
 def test_postgres_segments_revision_keeps_rows_and_the_gist_index():
-    from .conftest import drop_postgres_database, fresh_postgres_database
-
-    name = f"pavetrace_test_migration_0007_{os.getpid()}"
-    url = fresh_postgres_database(name)
-    try:
-        _segments_revision_goes_up_and_down(url)
-    finally:
-        drop_postgres_database(name)
+    _on_a_fresh_postgres(f"pavetrace_test_migration_0007_{os.getpid()}",
+                         _segments_revision_goes_up_and_down)

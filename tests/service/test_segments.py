@@ -129,36 +129,31 @@ def _sighting(seq: int, heading: float | None, kind: str = "pothole") -> Sightin
                     heading_deg=heading)
 
 
+def _merge_one(session, settings, device, heading: float | None) -> int:
+    """One trip of ``device`` with a pothole at 500 m seen heading ``heading``: its anomaly."""
+    trip = Trip(device_id=device.id, client_trip_id=f"seg-{next(_TRIPS)}", status="processing",
+                source="pavetrace-json", notes=[], start_time_known=True, attempts=1)
+    session.add(trip)
+    session.flush()
+    [anomaly_id] = merge_trip_detections(session=session, trip_id=trip.id, device_id=device.id,
+                                         sightings=[_sighting(0, heading)], settings=settings)
+    return anomaly_id
+
+
 @pytest.mark.parametrize(("turn", "together"), [
     (HEADING_TOLERANCE_DEG - 5.0, True), (HEADING_TOLERANCE_DEG + 5.0, False),
     (-(HEADING_TOLERANCE_DEG - 5.0), True), (180.0, False)])
 def test_the_heading_tolerance_decides_for_potholes(session, settings, device_factory, turn,
                                                      together):
-    ids = []
-    for heading in (10.0, (10.0 + turn) % 360.0):
-        device = device_factory()
-        trip = Trip(device_id=device.id, client_trip_id=f"seg-{next(_TRIPS)}",
-                    status="processing", source="pavetrace-json", notes=[],
-                    start_time_known=True, attempts=1)
-        session.add(trip)
-        session.flush()
-        ids += merge_trip_detections(session=session, trip_id=trip.id, device_id=device.id,
-                                     sightings=[_sighting(0, heading)], settings=settings)
+    ids = [_merge_one(session, settings, device_factory(), heading)
+           for heading in (10.0, (10.0 + turn) % 360.0)]
     assert (ids[0] == ids[1]) is together
 
 
 def test_an_anomaly_stored_without_heading_merges_either_way(session, settings,
                                                              device_factory):
-    ids = []
-    for heading in (None, 0.0, 180.0):
-        device = device_factory()
-        trip = Trip(device_id=device.id, client_trip_id=f"seg-{next(_TRIPS)}",
-                    status="processing", source="pavetrace-json", notes=[],
-                    start_time_known=True, attempts=1)
-        session.add(trip)
-        session.flush()
-        ids += merge_trip_detections(session=session, trip_id=trip.id, device_id=device.id,
-                                     sightings=[_sighting(0, heading)], settings=settings)
+    ids = [_merge_one(session, settings, device_factory(), heading)
+           for heading in (None, 0.0, 180.0)]
     # the first has none; the second gives the anomaly its heading (0); the third, the
     # other way, no longer joins it
     assert ids[0] == ids[1] != ids[2]
