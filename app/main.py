@@ -26,9 +26,11 @@ from app.core.middleware import AllowedHosts, BodySizeLimit
 from app.core.runtime import Runtime
 from app.devices.endpoints import router as devices_router
 from app.importers.native import NativeTrip
+from app.roughness.endpoints import router as roughness_router
 from app.run import job_runners, migrate
 from app.trips.endpoints import router as trips_router
 from app.vehicles.endpoints import router as vehicles_router
+from app.web.endpoints import install_map
 
 log = logging.getLogger(__name__)
 
@@ -124,6 +126,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(trips_router)
     app.include_router(vehicles_router)
     app.include_router(anomalies_router)
+    app.include_router(roughness_router)
+    install_map(app)
     install_docs(app)
 
     def openapi() -> dict:

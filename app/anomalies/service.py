@@ -8,7 +8,16 @@ their error, and two sightings of one feature are measured to be within
 2 sqrt(acc_1^2 + acc_2^2) of each other 99 % of the time), else it starts a new
 anomaly. An anomaly's position is the mean of its detections weighted by
 1/accuracy^2, its height and length the medians, its observations the distinct
-trips and its devices the distinct devices. A trip's detections are replaced as
+trips and its devices the distinct devices.
+
+An anomaly is a segment of road: its start and end are the weighted means of its
+detections' starts and ends (as its centre is of their centres), each detection turned to
+the anomaly's direction of travel first (a speed bump's detections from the other
+direction have start and end swapped), and its heading the weighted circular mean of
+theirs. A pothole lies in one lane: its detections merge only with an anomaly whose
+heading is within HEADING_TOLERANCE_DEG of theirs; a speed bump spans the road and merges
+across both directions. A detection or anomaly whose heading is not known (stored before
+segments were) merges either way. A trip's detections are replaced as
 a whole in one transaction, so processing a trip twice never counts it twice.
 
 Publishing: an anomaly is shown to anyone only once trips of at least
@@ -31,15 +40,24 @@ median over the detections that measured one, None when none did.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
 import numpy as np
-from sqlalchemy import delete, text
+from sqlalchemy import text
 from sqlalchemy.orm import Session
 
-from app.anomalies import geo, repository
+from app.anomalies import geo, repairs, repository
+from app.anomalies.geo import (  # noqa: F401  (the merge's rules, named here too)
+    ACROSS_BOTH_DIRECTIONS,
+    HEADING_TOLERANCE_DEG,
+    same_way,
+)
 from app.anomalies.models import Anomaly, Detection
+from app.anomalies.privacy import TripEnds, trip_ends  # noqa: F401
+from app.anomalies.schemas import end_of, start_of
+from app.anomalies.support import Support
 from app.core.config import Settings
 from app.core.db import utcnow
 from app.core.errors import InvalidInput, NotFound
@@ -68,6 +86,22 @@ class Sighting:
     severity_mps2: float | None = None
     height_resolved: bool = True
     detected_by: str = "profile"
+    #: Its extent along the road (the centre when the engine gave none) and the trip's
+    #: direction of travel over it (None when the track does not tell).
+    start_lat: float | None = None
+    start_lon: float | None = None
+    end_lat: float | None = None
+    end_lon: float | None = None
+    heading_deg: float | None = None
+
+    @property
+    def start(self) -> tuple[float, float]:
+        return (self.lat, self.lon) if self.start_lat is None else (self.start_lat,
+                                                                    self.start_lon)
+
+    @property
+    def end(self) -> tuple[float, float]:
+        return (self.lat, self.lon) if self.end_lat is None else (self.end_lat, self.end_lon)
 
 
 def _finite(x: float | None, default: float) -> float:
@@ -79,23 +113,20 @@ def sightings_from_result(
 ) -> list[Sighting]:
     """The trip's detections that may be published: not within ``privacy_margin_m`` of the
     trip's start or end, along the road or in a straight line from its first or last fix."""
-    margin = settings.privacy_margin_m
-    lat, lon = result.profile.lat, result.profile.lon
-    ok = np.isfinite(lat) & np.isfinite(lon)
-    ends = [(float(lat[ok][0]), float(lon[ok][0])), (float(lat[ok][-1]), float(lon[ok][-1]))] \
-        if ok.any() else []
-    d = result.profile.distance_m
-    d_start = float(d[0]) if d.size else 0.0
-    d_end = float(d[-1]) if d.size else result.distance_m
+    ends = trip_ends(result, settings)
+    track = geo.Track(result.profile.distance_m, result.profile.lat, result.profile.lon)
     out = []
     for seq, a in enumerate(result.anomalies):
         if not (math.isfinite(a.lat) and math.isfinite(a.lon)):
             continue
-        if a.start_m - d_start < margin or d_end - a.end_m < margin:
+        if ends.private(a.start_m, a.end_m, a.lat, a.lon):
             continue
-        if any(geo.distance_m(a.lat, a.lon, la, lo) < margin for la, lo in ends):
-            continue
+        extent = {}
+        if all(math.isfinite(v) for v in (a.start_lat, a.start_lon, a.end_lat, a.end_lon)):
+            extent = {"start_lat": float(a.start_lat), "start_lon": float(a.start_lon),
+                      "end_lat": float(a.end_lat), "end_lon": float(a.end_lon)}
         out.append(Sighting(
+            **extent, heading_deg=track.heading_at(float(a.centre_m)),
             seq=seq, type=a.type, lat=float(a.lat), lon=float(a.lon),
             accuracy_m=max(1.0, _finite(a.position_accuracy_m, settings.default_accuracy_m)),
             height_m=float(a.height_m), length_m=float(a.length_m),
@@ -114,20 +145,43 @@ def merge_radius_m(accuracy_a: float, accuracy_b: float, settings: Settings) -> 
     return min(settings.merge_radius_max_m, max(settings.merge_radius_min_m, r))
 
 
-def _lock_cells(session: Session, sightings: list[Sighting], settings: Settings) -> None:
-    """On PostgreSQL, take transaction advisory locks on the grid cells the merge may touch,
-    in one sorted order (no deadlock), so that two workers never merge at one place at once."""
-    if session.get_bind().dialect.name != "postgresql" or not sightings:
+def lock_cells(session: Session, positions: Iterable[tuple[float, float]], radius_m: float,
+               namespace: int) -> None:
+    """On PostgreSQL, take transaction advisory locks (in ``namespace``) on the grid cells
+    within ``radius_m`` of the positions (lat, lon), in one sorted order (no deadlock), so
+    that two workers never merge at one place at once."""
+    if session.get_bind().dialect.name != "postgresql":
         return
     cells = set()
-    for s in sightings:
-        lo0, la0, lo1, la1 = geo.box_around(s.lat, s.lon, settings.merge_radius_max_m)
+    for lat, lon in positions:
+        lo0, la0, lo1, la1 = geo.box_around(lat, lon, radius_m)
         for i in range(math.floor(la0 / LOCK_CELL_DEG), math.floor(la1 / LOCK_CELL_DEG) + 1):
             for j in range(math.floor(lo0 / LOCK_CELL_DEG), math.floor(lo1 / LOCK_CELL_DEG) + 1):
                 cells.add((i + 9000) * 36001 + (j + 18000))
     for key in sorted(cells):
         session.execute(text("SELECT pg_advisory_xact_lock(:ns, :key)"),
-                        {"ns": _LOCK_NAMESPACE, "key": key})
+                        {"ns": namespace, "key": key})
+
+
+def _oriented(rows) -> tuple[float | None, list[tuple[float, float, float, float]]]:
+    """The anomaly's heading and each detection's (start_lat, start_lon, end_lat, end_lon)
+    turned to it: a detection travelling the other way (more than 90 degrees from the
+    first detection that knew its heading: a speed bump's across both directions) has its
+    start and end swapped and its heading turned round, so that the extents add up."""
+    ordered = sorted(rows, key=lambda r: r.id or 0)
+    ref = next((r.heading_deg for r in ordered if r.heading_deg is not None), None)
+    headings, weights, ends = [], [], []
+    for r in rows:
+        (sla, slo), (ela, elo) = start_of(r), end_of(r)
+        se = (sla, slo, ela, elo)
+        h = r.heading_deg
+        if h is not None and ref is not None and geo.heading_difference_deg(h, ref) > 90.0:
+            se, h = (ela, elo, sla, slo), (h + 180.0) % 360.0
+        if h is not None:
+            headings.append(h)
+            weights.append(1.0 / r.accuracy_m ** 2)
+        ends.append(se)
+    return geo.mean_heading_deg(headings, weights), ends
 
 
 def refresh_anomaly(session: Session, anomaly: Anomaly) -> bool:
@@ -139,6 +193,10 @@ def refresh_anomaly(session: Session, anomaly: Anomaly) -> bool:
     w = np.array([1.0 / r.accuracy_m ** 2 for r in rows])
     anomaly.lat = float(np.sum(w * [r.lat for r in rows]) / w.sum())
     anomaly.lon = float(np.sum(w * [r.lon for r in rows]) / w.sum())
+    anomaly.heading_deg, ends = _oriented(rows)
+    e = np.array(ends, float)
+    anomaly.start_lat, anomaly.start_lon, anomaly.end_lat, anomaly.end_lon = (
+        float(v) for v in (w @ e) / w.sum())
     anomaly.accuracy_m = float(1.0 / math.sqrt(w.sum()))
     anomaly.detection_accuracy_m = float(np.sqrt(np.mean([r.accuracy_m ** 2 for r in rows])))
     resolved = [r for r in rows if r.height_resolved]
@@ -155,53 +213,51 @@ def refresh_anomaly(session: Session, anomaly: Anomaly) -> bool:
     anomaly.devices = len({r.device_id for r in rows})
     anomaly.first_seen = min(r.seen_at for r in rows)
     anomaly.last_seen = max(r.seen_at for r in rows)
+    repairs.update_status(session, anomaly, rows)
     anomaly.updated_at = utcnow()
     return True
 
 
+#: The anomalies rest on their detections.
+DETECTIONS = Support(feature=Anomaly, row=Detection, feature_id="anomaly_id",
+                     refresh=refresh_anomaly)
+
+
 def remove_trip_detections(*, session: Session, trip_id: str) -> set[int]:
     """Take a trip's detections out of the anomalies (before it is merged again); returns
-    the anomalies it touched. Those left without detections are kept until
-    :func:`drop_empty` so that a reprocessed trip finds its own anomalies (same ids) again."""
-    old = repository.detections_of_trip(session, trip_id)
-    if not old:
-        return set()
-    touched = {d.anomaly_id for d in old}
-    session.execute(delete(Detection).where(Detection.trip_id == trip_id))
-    session.flush()
-    for anomaly_id in sorted(touched):
-        anomaly = session.get(Anomaly, anomaly_id)
-        if anomaly is not None and repository.detections_of(session, anomaly_id):
-            refresh_anomaly(session, anomaly)
-    session.flush()
-    return touched
+    the anomalies it touched (:meth:`Support.remove_trip`)."""
+    return DETECTIONS.remove_trip(session, trip_id)
 
 
 def drop_empty(session: Session, anomaly_ids: set[int]) -> None:
     """Delete the anomalies among ``anomaly_ids`` that no detection supports any more."""
-    for anomaly_id in sorted(anomaly_ids):
-        anomaly = session.get(Anomaly, anomaly_id)
-        if anomaly is not None and not repository.detections_of(session, anomaly_id):
-            session.delete(anomaly)
-    session.flush()
+    DETECTIONS.drop_empty(session, anomaly_ids)
 
 
 def merge_trip_detections(
-    *, session: Session, trip_id: str, device_id: str, sightings: list[Sighting], settings: Settings
+    *, session: Session, trip_id: str, device_id: str, sightings: list[Sighting],
+    settings: Settings, also_lock: Iterable[tuple[float, float]] = (),
 ) -> list[int]:
-    """Replace the trip's detections and merge them into anomalies; returns their anomaly ids."""
-    _lock_cells(session, sightings, settings)
+    """Replace the trip's detections and merge them into anomalies; returns their anomaly ids.
+    The advisory locks cover the sightings and the positions (lat, lon) of ``also_lock``."""
+    lock_cells(session, [(s.lat, s.lon) for s in sightings] + list(also_lock),
+               settings.merge_radius_max_m, _LOCK_NAMESPACE)
     touched = remove_trip_detections(session=session, trip_id=trip_id)
     ids = []
     for s in sightings:
         box = geo.box_around(s.lat, s.lon, settings.merge_radius_max_m)
         best, best_d = None, math.inf
         for a in repository.candidates(session, box, s.type):
+            if not same_way(s.type, s.heading_deg, a.heading_deg):
+                continue
             d = geo.distance_m(s.lat, s.lon, a.lat, a.lon)
             if d <= merge_radius_m(s.accuracy_m, a.detection_accuracy_m, settings) and d < best_d:
                 best, best_d = a, d
+        (start_lat, start_lon), (end_lat, end_lon) = s.start, s.end
         if best is None:
-            best = Anomaly(type=s.type, lat=s.lat, lon=s.lon, accuracy_m=s.accuracy_m,
+            best = Anomaly(type=s.type, lat=s.lat, lon=s.lon, start_lat=start_lat,
+                           start_lon=start_lon, end_lat=end_lat, end_lon=end_lon,
+                           heading_deg=s.heading_deg, accuracy_m=s.accuracy_m,
                            detection_accuracy_m=s.accuracy_m, height_m=s.height_m,
                            length_m=s.length_m, confidence=s.confidence,
                            severity_mps2=s.severity_mps2, height_resolved=s.height_resolved,
@@ -210,8 +266,10 @@ def merge_trip_detections(
             session.flush()
         session.add(Detection(
             trip_id=trip_id, seq=s.seq, anomaly_id=best.id, device_id=device_id, type=s.type,
-            lat=s.lat, lon=s.lon, accuracy_m=s.accuracy_m, height_m=s.height_m,
-            length_m=s.length_m, confidence=s.confidence, speed_mps=s.speed_mps, seen_at=s.seen_at,
+            lat=s.lat, lon=s.lon, start_lat=start_lat, start_lon=start_lon, end_lat=end_lat,
+            end_lon=end_lon, heading_deg=s.heading_deg, accuracy_m=s.accuracy_m,
+            height_m=s.height_m, length_m=s.length_m, confidence=s.confidence,
+            speed_mps=s.speed_mps, seen_at=s.seen_at,
             severity_mps2=s.severity_mps2, height_resolved=s.height_resolved,
             detected_by=s.detected_by,
         ))
@@ -221,6 +279,41 @@ def merge_trip_detections(
         ids.append(best.id)
     drop_empty(session, touched - set(ids))
     return ids
+
+
+def merge_trip(
+    *, session: Session, trip_id: str, device_id: str, result: TripResult, settings: Settings,
+    start_time: datetime, t0: float, trusted: list[tuple[float, float]],
+) -> list[Sighting]:
+    """A processed trip's part in the anomalies: its detections merged, and its passes over
+    published anomalies it did not detect stored as misses (``app.anomalies.repairs``;
+    ``trusted`` the spans of its distance whose profile could be trusted). Returns the
+    sightings merged."""
+    sightings = sightings_from_result(result, settings=settings, start_time=start_time, t0=t0)
+    passes = repairs.passes_over(session, result, ends=trip_ends(result, settings),
+                                 trusted=trusted, min_devices=publish_floor(settings),
+                                 start_time=start_time, t0=t0)
+    ids = merge_trip_detections(session=session, trip_id=trip_id, device_id=device_id,
+                                sightings=sightings, settings=settings,
+                                also_lock=[(q.lat, q.lon) for q in passes])
+    repairs.record_misses(session, trip_id=trip_id, device_id=device_id, passes=passes,
+                          detected=ids, sightings=sightings, radius_m=settings.merge_radius_max_m)
+    return sightings
+
+
+def delete_trip_anomalies(*, session: Session, trip_id: str, settings: Settings) -> set[int]:
+    """A deleted trip leaves the anomalies: its detections (each anomaly recomputed from those
+    left, one left with none deleted) and its misses (statuses recomputed), under the same
+    advisory locks as a merge. Returns the anomalies touched."""
+    detections = repository.detections_of_trip(session, trip_id)
+    missed = [session.get(Anomaly, m.anomaly_id)
+              for m in repository.misses_of_trip(session, trip_id)]
+    lock_cells(session, [(d.lat, d.lon) for d in detections]
+               + [(a.lat, a.lon) for a in missed if a is not None],
+               settings.merge_radius_max_m, _LOCK_NAMESPACE)
+    touched = remove_trip_detections(session=session, trip_id=trip_id)
+    drop_empty(session, touched)
+    return touched | repairs.forget_trip(session, trip_id)
 
 
 # -- the public query --------------------------------------------------------------------
@@ -261,13 +354,22 @@ def publish_floor(settings: Settings) -> int | None:
 def query_anomalies(
     *, session: Session, bbox: repository.BBox, type_: str | None, min_observations: int | None,
     limit: int, offset: int, min_devices: int | None = None, fed_by: str | None = None,
+    statuses: tuple[str, ...] | None = None,
 ) -> tuple[list[Anomaly], int]:
     """The anomalies in the box (ordered by id) and how many match: those seen by at least
     ``min_devices`` devices (the public floor, :func:`publish_floor`; None for an agency), or,
-    with ``fed_by``, those a detection of that device is part of."""
+    with ``fed_by``, those a detection of that device is part of; of ``statuses`` (None: any)."""
     return repository.find_in_bbox(session, bbox, type_=type_, min_observations=min_observations,
-                                   min_devices=min_devices, fed_by=fed_by,
+                                   min_devices=min_devices, fed_by=fed_by, statuses=statuses,
                                    limit=limit, offset=offset)
+
+
+def statuses_for(status: str) -> tuple[str, ...] | None:
+    """The statuses a listing's ``status`` parameter asks for: ``current`` (the default) all
+    but the repaired, ``all`` any (None), else that one."""
+    if status == "all":
+        return None
+    return repairs.CURRENT if status == "current" else (status,)
 
 
 def get_anomaly(
@@ -277,10 +379,8 @@ def get_anomaly(
     """The anomaly, when the reader may see it: seen by at least ``min_devices`` devices, or
     fed by a detection of ``device_id``. Else 404, with the sentence of an anomaly that does
     not exist (an unpublished one is not told apart)."""
-    anomaly = session.get(Anomaly, anomaly_id)
-    if anomaly is not None and (
-        min_devices is None or anomaly.devices >= min_devices
-        or (device_id is not None and repository.fed_by(session, anomaly_id, device_id))
-    ):
-        return anomaly
-    raise NotFound(f"There is no anomaly {anomaly_id}.", field="anomaly_id")
+    anomaly = DETECTIONS.visible(session, anomaly_id, min_devices=min_devices,
+                                 device_id=device_id)
+    if anomaly is None:
+        raise NotFound(f"There is no anomaly {anomaly_id}.", field="anomaly_id")
+    return anomaly

@@ -22,7 +22,7 @@ def _differences(url: str) -> list:
         diffs = compare_metadata(MigrationContext.configure(conn), Base.metadata)
     engine.dispose()
     # what the models do not map on purpose: PostGIS's geom and tables, SQLite's R*Tree
-    ignored = ("geom", "anomalies_rtree", "spatial_ref_sys")
+    ignored = ("geom", "anomalies_rtree", "roughness_rtree", "spatial_ref_sys")
     return [d for d in diffs if not any(name in repr(d) for name in ignored)]
 
 
@@ -79,18 +79,24 @@ _NEW_COLUMNS = {("detections", "severity_mps2"), ("detections", "height_resolved
 #: Columns that later revisions add (0003: the job lease), absent at 0002.
 _LATER_COLUMNS = {("trips", "lease_expires_at"), ("trips", "lease_owner"), ("trips", "retry_at"),
                   ("devices", "revoked_at"), ("trips", "anomaly_count"),
-                  ("trip_uploads", "dropped_at")}
+                  ("trip_uploads", "dropped_at"),
+                  # 0007: segments and repaired potholes
+                  *{(table, column) for table in ("anomalies", "detections")
+                    for column in ("start_lat", "start_lon", "end_lat", "end_lon", "heading_deg")},
+                  ("anomalies", "status"), ("anomalies", "misses"), ("anomalies", "last_missed")}
 #: Indexes that later revisions add (0005: a device's trips, the uploads still kept).
 _LATER_INDEXES = {"ix_trips_device_id_uploaded_at", "ix_trip_uploads_kept"}
 #: Tables that later revisions add (0004: agency keys), absent at 0002.
-_LATER_TABLES = {"agency_keys"}
+_LATER_TABLES = {"agency_keys", "anomaly_misses", "roughness_stretches",
+                 "roughness_observations"}
 
 
 def _but_later_columns(diffs: list) -> list:
     return [d for d in diffs
             if not (d[0] == "add_column" and (d[2], d[3].name) in _LATER_COLUMNS)
             and not (d[0] == "add_table" and d[1].name in _LATER_TABLES)
-            and not (d[0] == "add_index" and d[1].name in _LATER_INDEXES)]
+            and not (d[0] == "add_index" and (d[1].name in _LATER_INDEXES
+                                              or d[1].table.name in _LATER_TABLES))]
 
 
 def _rows_at_0001(conn) -> None:
@@ -180,13 +186,93 @@ def test_sqlite_severity_revision_keeps_rows_and_the_rtree(tmp_path):
     _severity_revision_goes_up_and_down(f"sqlite:///{tmp_path / 'm2.sqlite3'}")
 
 
-@pytest.mark.postgres
-def test_postgres_severity_revision_keeps_rows_and_the_gist_index():
+def _on_a_fresh_postgres(name: str, check) -> None:
+    """``check(url)`` on a fresh PostgreSQL database ``name``, dropped after."""
     from .conftest import drop_postgres_database, fresh_postgres_database
 
-    name = f"pavetrace_test_migration_0002_{os.getpid()}"
     url = fresh_postgres_database(name)
     try:
-        _severity_revision_goes_up_and_down(url)
+        check(url)
     finally:
         drop_postgres_database(name)
+
+
+@pytest.mark.postgres
+def test_postgres_severity_revision_keeps_rows_and_the_gist_index():
+    _on_a_fresh_postgres(f"pavetrace_test_migration_0002_{os.getpid()}",
+                         _severity_revision_goes_up_and_down)
+
+
+# -- 0007: segments, repaired potholes, roughness ---------------------------------------------
+
+def _segments_revision_goes_up_and_down(url: str) -> None:
+    """An anomaly and its detection stored before 0007 get start = end = centre and no
+    heading; the spatial index finds the segment, follows its extent and its status; the
+    way down keeps the rows and the index."""
+    config = alembic_config(url)
+    command.upgrade(config, "0001")
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        _rows_at_0001(conn)
+    engine.dispose()
+    command.upgrade(config, "0005")
+    command.upgrade(config, "0007")
+    engine = create_engine(url)
+    dialect = engine.dialect.name
+    with engine.begin() as conn:
+        for table in ("anomalies", "detections"):
+            row = conn.execute(text(f"SELECT start_lat, start_lon, end_lat, end_lon, heading_deg "
+                                    f"FROM {table}")).one()
+            assert tuple(row) == (45.1, 7.2, 45.1, 7.2, None)
+        assert conn.execute(text("SELECT status, misses, last_missed FROM anomalies")).one(
+        ) == ("active", 0, None)
+        assert _anomalies_near(conn, dialect, 7.2) == [1]
+        # a segment from 7.2 to 7.215 is found from a box around its far end only
+        conn.execute(text("UPDATE anomalies SET end_lon = 7.215"))
+        box = {"x0": 7.214, "y0": 45.099, "x1": 7.216, "y1": 45.101}
+        if dialect == "sqlite":
+            found = conn.execute(text(
+                "SELECT id FROM anomalies_rtree WHERE max_lon >= :x0 * 1e7 AND min_lon <= :x1 "
+                "* 1e7 AND max_lat >= :y0 * 1e7 AND min_lat <= :y1 * 1e7 AND min_status <= 1"),
+                box).scalars().all()
+            conn.execute(text("UPDATE anomalies SET status = 'repaired'"))
+            # the rank (2) as the interval [4, 5]; the devices (1) as [2, 3]
+            assert tuple(conn.execute(text(
+                "SELECT min_status, max_status, min_devices, max_devices FROM anomalies_rtree"
+            )).one()) == (4, 5, 2, 3)
+        else:
+            found = conn.execute(text("SELECT id FROM anomalies WHERE geom && "
+                                      "ST_MakeEnvelope(:x0, :y0, :x1, :y1, 4326)"),
+                                 box).scalars().all()
+        assert found == [1]
+    engine.dispose()
+    assert _differences(url) == []
+    command.downgrade(config, "0005")
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        assert conn.execute(text("SELECT count(*) FROM detections")).scalar() == 1
+        assert _anomalies_near(conn, dialect, 7.2) == [1]
+        conn.execute(text("UPDATE anomalies SET lon = 7.22"))
+        assert _anomalies_near(conn, dialect, 7.22) == [1]
+    engine.dispose()
+    assert {"anomaly_misses", "roughness_stretches", "roughness_observations"}.isdisjoint(
+        _tables(url))
+    command.upgrade(config, "head")
+    assert _differences(url) == []
+
+
+def _tables(url: str) -> set[str]:
+    engine = create_engine(url)
+    names = set(inspect(engine).get_table_names())
+    engine.dispose()
+    return names
+
+
+def test_sqlite_segments_revision_keeps_rows_and_the_rtree(tmp_path):
+    _segments_revision_goes_up_and_down(f"sqlite:///{tmp_path / 'm7.sqlite3'}")
+
+
+@pytest.mark.postgres
+def test_postgres_segments_revision_keeps_rows_and_the_gist_index():
+    _on_a_fresh_postgres(f"pavetrace_test_migration_0007_{os.getpid()}",
+                         _segments_revision_goes_up_and_down)

@@ -31,14 +31,15 @@ from sqlalchemy import delete, insert, select
 
 from app.agencies.models import AgencyKey
 from app.agencies.service import create_key
-from app.anomalies.models import Anomaly
+from app.anomalies.models import Anomaly, Detection
 from app.core.config import Settings
+from app.fleet.phone import Phone
 from app.importers.native import from_recording
 from app.main import create_app
+from app.roughness.models import RoughnessStretch
 from app.simulator import paper_recording, paper_road
 
 from .builders import parked_recording
-from .phone import Phone
 
 #: What the answers are checked for: a status the route documents, its media type, its
 #: headers (Location, Retry-After, WWW-Authenticate where documented), its body's schema.
@@ -89,6 +90,36 @@ def _anomalies(client) -> tuple[int, int]:
                              .order_by(Anomaly.lat)))
         s.commit()
     return ids[0], ids[1]
+
+
+def _stretches(client) -> tuple[int, int]:
+    """In LIMA's box, a published roughness stretch (two devices) and one seen by one device."""
+    seen = datetime(2026, 1, 2, 3, 4, 5, tzinfo=UTC)
+    row = {"lat": LIMA[0], "lon": LIMA[1], "start_lat": LIMA[0] - 4.5e-4, "start_lon": LIMA[1],
+           "end_lat": LIMA[0] + 4.5e-4, "end_lon": LIMA[1], "heading_deg": 0.0,
+           "length_m": 100.0, "iri_m_per_km": 2.5, "spread_m_per_km": 0.3,
+           "observations": 2, "devices": 2, "first_seen": seen, "last_seen": seen,
+           "updated_at": seen}
+    lone = {**row, "lon": LIMA[1] + 1e-3, "start_lon": LIMA[1] + 1e-3,
+            "end_lon": LIMA[1] + 1e-3, "observations": 1, "devices": 1}
+    with client.app.state.runtime.session_factory() as s:
+        s.execute(delete(RoughnessStretch).where(RoughnessStretch.lat == LIMA[0]))
+        s.execute(insert(RoughnessStretch), [row, lone])
+        ids = list(s.scalars(select(RoughnessStretch.id).where(RoughnessStretch.lat == LIMA[0])
+                             .order_by(RoughnessStretch.lon)))
+        s.commit()
+    return ids[0], ids[1]
+
+
+def _seen_by(client, anomaly_id: int, trip_id: str, device_id: str) -> None:
+    """A detection of the anomaly by the trip, so that the anomaly has a profile to show."""
+    seen = datetime(2026, 1, 2, 3, 4, 5, tzinfo=UTC)
+    with client.app.state.runtime.session_factory() as s:
+        s.execute(insert(Detection), [{
+            "trip_id": trip_id, "seq": 1000, "anomaly_id": anomaly_id, "device_id": device_id,
+            "type": "speed_bump", "lat": LIMA[0], "lon": LIMA[1], "accuracy_m": 3.0,
+            "height_m": 0.06, "length_m": 0.9, "confidence": 0.9, "seen_at": seen}])
+        s.commit()
 
 
 def _an_agency_key(client) -> dict[str, str]:
@@ -170,6 +201,13 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
     call("GET", "/v1/trips/" + "x" * 65, headers=phone.headers)
     call("GET", "/v1/trips/" + "x" * 65 + "/profile", headers=phone.headers)
     call("GET", "/v1/trips/no-such-trip/profile", headers=phone.headers)
+    # the trips' figures: 200 (a PNG), 401, 404, 409 (the parked trip failed), 422
+    for trip_id in (done_id, parked_id):
+        call("GET", f"/v1/trips/{trip_id}/profile.png", headers=phone.headers)
+        call("GET", f"/v1/trips/{trip_id}/profile.png", headers=other.headers)
+    assert [r.status_code for r in answers[-4:]] == [200, 404, 409, 404]
+    call("GET", f"/v1/trips/{done_id}/profile.png")
+    call("GET", "/v1/trips/" + "x" * 65 + "/profile.png", headers=phone.headers)
 
     # vehicles: 200, 401, 404, 422
     call("GET", "/v1/vehicles/openapi-car", headers=phone.headers)
@@ -201,6 +239,40 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
     call("GET", f"/v1/anomalies/{lone_id}", headers={"X-API-Key": "not-a-key"})
     call("GET", "/v1/anomalies/987654321")
     call("GET", "/v1/anomalies/abc")
+    call("GET", f"/v1/anomalies/{anomaly_id}?geometry=point")
+    call("GET", f"/v1/anomalies?bbox={BOX}&limit=1&f=csv", headers=agency)
+    assert answers[-1].headers["content-type"].startswith("text/csv")
+    call("GET", f"/v1/anomalies?bbox={BOX}&status=all", headers={"Accept": "text/csv"})
+    call("GET", f"/v1/anomalies?bbox={BOX}&status=fixed&f=pdf")
+
+    # roughness: as the anomalies
+    stretch_id, lone_stretch = _stretches(client)
+    call("GET", f"/v1/roughness?bbox={BOX}&limit=1")
+    assert answers[-1].json()["numberMatched"] == 1  # the lone one is not published
+    call("GET", f"/v1/roughness?bbox={BOX}&limit=1&geometry=point", headers=agency)
+    assert answers[-1].json()["numberMatched"] == 2
+    call("GET", f"/v1/roughness?bbox={BOX}&mine=true", headers=phone.headers)
+    call("GET", f"/v1/roughness?bbox={BOX}&mine=true")
+    call("GET", f"/v1/roughness?bbox={BOX}", headers={"X-API-Key": "not-a-key"})
+    call("GET", "/v1/roughness?bbox=7,45,6,46")
+    call("GET", f"/v1/roughness?bbox={BOX}&limit=0&geometry=curve")
+    call("GET", f"/v1/roughness/{stretch_id}")
+    call("GET", f"/v1/roughness?bbox={BOX}&limit=1&f=csv", headers=agency)
+    assert answers[-1].headers["content-type"].startswith("text/csv")
+    call("GET", f"/v1/roughness/{lone_stretch}")
+    assert answers[-1].status_code == 404
+    call("GET", f"/v1/roughness/{lone_stretch}", headers=agency)
+    call("GET", f"/v1/roughness/{lone_stretch}", headers={"X-API-Key": "not-a-key"})
+    call("GET", "/v1/roughness/abc")
+
+    # the map page and an anomaly's profile picture: 200 (HTML, PNG), 401, 404, 422
+    call("GET", "/")
+    _seen_by(client, anomaly_id, done_id, phone.device_id)
+    call("GET", f"/v1/anomalies/{anomaly_id}/profile.png")
+    assert answers[-1].status_code == 200, answers[-1].text
+    call("GET", f"/v1/anomalies/{lone_id}/profile.png")
+    call("GET", f"/v1/anomalies/{anomaly_id}/profile.png", headers={"X-API-Key": "not-a-key"})
+    call("GET", "/v1/anomalies/abc/profile.png")
 
     # a device's trips: listed (200, with a next link), 401, 422; deleted (204), 401, 404, 422
     call("GET", "/v1/trips?limit=1", headers=phone.headers)
@@ -367,8 +439,9 @@ def test_the_document_names_the_service_error_model(spec):
     upload = spec["paths"]["/v1/trips"]["post"]["responses"]
     assert upload["503"]["headers"]["Retry-After"]["required"] is True
     assert "Location" in upload["202"]["headers"]
-    geo = spec["paths"]["/v1/anomalies"]["get"]["responses"]["200"]["content"]
-    assert set(geo) == {"application/geo+json"}
+    for layer in ("/v1/anomalies", "/v1/roughness"):
+        geo = spec["paths"][layer]["get"]["responses"]["200"]["content"]
+        assert set(geo) == {"application/geo+json", "text/csv"}
 
 
 def test_vehicle_and_trip_figures_are_named_for_what_they_are(spec):
