@@ -26,6 +26,8 @@ from app.core.middleware import AllowedHosts, BodySizeLimit
 from app.core.runtime import Runtime
 from app.devices.endpoints import router as devices_router
 from app.importers.native import NativeTrip
+from app.push.endpoints import hide_push_secrets
+from app.push.endpoints import router as push_router
 from app.run import job_runners, migrate
 from app.trips.endpoints import router as trips_router
 from app.vehicles.endpoints import router as vehicles_router
@@ -101,6 +103,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.add_middleware(AgencyRequestLog)
     show_request_log()
+    hide_push_secrets()  # a push URL's secret is in its path: never in a log line
     if settings.cors_origins:  # the public read routes only (app/core/cors.py)
         app.add_middleware(PublicReadCORS, origins=settings.cors_origins)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
@@ -124,6 +127,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(trips_router)
     app.include_router(vehicles_router)
     app.include_router(anomalies_router)
+    app.include_router(push_router)
     install_docs(app)
 
     def openapi() -> dict:

@@ -46,10 +46,18 @@ def _run_trip(**kwargs) -> str:
     return run_trip_job(**kwargs)
 
 
+def sweep_steps() -> tuple:
+    """The steps every sweep runs besides its own: the push sessions that fell quiet become
+    trips (``app.push.service.close_due_sessions``)."""
+    from app.push.service import close_due_sessions
+
+    return (close_due_sessions,)
+
+
 def _sweeper(**kwargs) -> Sweep:
     from app.trips.jobs import Sweeper
 
-    return Sweeper(**kwargs)
+    return Sweeper(**kwargs, steps=sweep_steps())
 
 
 def _celery(settings: Settings) -> TaskSender:

@@ -11,6 +11,7 @@ from app.anomalies import models as _anomalies  # noqa: F401
 from app.core.config import get_settings
 from app.core.db import Base, make_engine
 from app.devices import models as _devices  # noqa: F401
+from app.push import models as _push  # noqa: F401
 from app.trips import models as _trips  # noqa: F401
 from app.vehicles import models as _vehicles  # noqa: F401
 

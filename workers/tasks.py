@@ -1,4 +1,5 @@
-"""Celery tasks: ``pavetrace.process_trip``, and the sweep of ``app/trips/jobs.py``.
+"""Celery tasks: ``pavetrace.process_trip``, and the sweep of ``app/trips/jobs.py`` (with its
+push step: quiet push sessions become trips, ``app/push/service.py``).
 
 The task runs :func:`app.trips.jobs.run_trip_job` (claim under a lease, heartbeat,
 result stored under the lease, retries after a crash with a backoff). The sweep runs in a
@@ -19,6 +20,7 @@ from sqlalchemy.exc import DBAPIError, OperationalError
 from app.core.config import get_settings
 from app.core.db import make_engine, make_session_factory
 from app.core.jobs import PROCESS_TRIP
+from app.push.service import close_due_sessions
 from app.trips.jobs import Sweeper
 from workers.celery_app import celery_app
 
@@ -89,7 +91,8 @@ def sweeper() -> Sweeper:
     global _sweeper
     if _sweeper is None:
         _sweeper = Sweeper(session_factory=_session_factory(), settings=get_settings(),
-                           send=_send, take_turn=_take_sweep_turn)
+                           send=_send, take_turn=_take_sweep_turn,
+                           steps=(close_due_sessions,))
     return _sweeper
 
 

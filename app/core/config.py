@@ -123,6 +123,14 @@ class Settings(BaseSettings):
     #: comma-separated list such as ``https://roads.example.gov``. Empty: no CORS headers.
     #: The device routes never answer CORS.
     cors_origins: Annotated[list[str], NoDecode] = Field(default_factory=lambda: ["*"])
+    #: A Sensor Logger push session whose last message came this long ago is closed and
+    #: becomes a trip (s): the app pushes every batch period (about 1 s and up), so two
+    #: minutes of silence is a recording that stopped (or a phone that lost its network for
+    #: longer than a tunnel).
+    push_quiet_s: float = Field(default=120.0, gt=0)
+    #: Largest push message (bytes, after gzip too): 413 above it. A 10 s batch of every
+    #: motion sensor at 200 Hz is about 2.5 MB of the app's JSON.
+    push_max_message_bytes: int = Field(default=4 * 1024 * 1024, ge=1024)
 
     @property
     def is_sqlite(self) -> bool:

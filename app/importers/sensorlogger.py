@@ -515,3 +515,150 @@ def read_json_records(records: list, *, vehicle: VehicleHints | None) -> Importe
     }
     where = ", ".join(sorted(names.values())) or "no readings"
     return assemble(tables, source="sensorlogger-json", vehicle=vehicle, where=where)
+
+
+# --------------------------------------------------------------------------- HTTP Push
+#
+# Sensor Logger pushes what it records while it records (the app's PUSHING.md, and the "Live
+# Data Streaming" section of the awesome-sensor-logger README): each message is a JSON object
+# with ``messageId``, ``sessionId``, ``deviceId`` and ``payload``, a list of readings, each
+# with ``name`` (the export's file name in lower case: ``accelerometer``, ``gravity``,
+# ``totalacceleration``, ``gyroscope``, ``location``...), ``time`` (UTC epoch nanoseconds)
+# and the sensor's fields, in the same units and frames as the export (UNITS.md,
+# COORDINATES.md). The fields sit under ``values`` in the app's TypeScript schema and in the
+# messages its users captured, beside ``name`` in the message shown in PUSHING.md: both are
+# read. Android adds a legacy ``accuracy`` (0 to 3) beside ``name``, which is ignored. A
+# message carries no Metadata, so the platform is told as for an export without one.
+#
+# A session's messages are written as the export the app would have written
+# (:func:`push_export_zip`) and read by :func:`read_members`, so a pushed trip goes through
+# the very same names, units, frames and choices of source as an uploaded export.
+
+#: The pushed sensors pavetrace reads, by the lower-case name of a reading, with the export's
+#: file name (without .csv) and the fields written to it besides ``time``.
+_AXIS_FIELDS = ("x", "y", "z")
+_LOCATION_FIELDS = ("latitude", "longitude", "altitude", "speed", "bearing",
+                    "horizontalAccuracy", "verticalAccuracy", "speedAccuracy",
+                    "bearingAccuracy")
+PUSH_SENSORS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "accelerometer": ("Accelerometer", _AXIS_FIELDS),
+    "gravity": ("Gravity", _AXIS_FIELDS),
+    "totalacceleration": ("TotalAcceleration", _AXIS_FIELDS),
+    "accelerometeruncalibrated": ("AccelerometerUncalibrated", _AXIS_FIELDS),
+    "gyroscope": ("Gyroscope", _AXIS_FIELDS),
+    "gyroscopeuncalibrated": ("GyroscopeUncalibrated", _AXIS_FIELDS),
+    "location": ("Location", _LOCATION_FIELDS),
+}
+#: The motion sensors whose readings count as a trip's samples (the largest of them).
+_SAMPLE_SENSORS = ("accelerometer", "totalacceleration", "accelerometeruncalibrated")
+#: Epoch nanoseconds outside this are not times (before 1973, or past int64).
+_MIN_TIME_NS, _MAX_TIME_NS = 10**17, 2**63 - 1
+
+PushColumns = dict[str, dict[str, list]]
+
+
+def _number(value, *, where: str, name: str, optional: bool) -> float:
+    if isinstance(value, bool):
+        value = None
+    if value is None or (isinstance(value, str) and value.strip().lower() in ("", "nan")):
+        if optional:
+            return float("nan")
+        raise UploadError(f"{where} has no number for {name!r}.", field=f"{where}.{name}")
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        raise UploadError(f"{where} holds {str(value)[:40]!r} for {name!r}, which is not a "
+                          "number.", field=f"{where}.{name}") from None
+    if out != out or out in (float("inf"), float("-inf")):
+        if optional:
+            return float("nan")
+        raise UploadError(f"{where} holds a value for {name!r} that is not finite.",
+                          field=f"{where}.{name}")
+    return out
+
+
+def push_readings(payload) -> tuple[PushColumns, int]:
+    """The readings of one push message's ``payload`` that pavetrace uses, as columns by
+    sensor (``{"accelerometer": {"time": [ns...], "x": [...], ...}}``, times as the app
+    gave them, in its order), and the message's samples (its most numerous motion sensor).
+    Readings of other sensors are left out. Raises :class:`UploadError` (422) naming the
+    reading that is wrong."""
+    if not isinstance(payload, list):
+        raise UploadError("payload is not a list of readings.", field="payload")
+    columns: PushColumns = {}
+    for i, reading in enumerate(payload):
+        where = f"payload[{i}]"
+        if not isinstance(reading, dict):
+            raise UploadError(f"{where} is not an object; a reading has a name, a time and "
+                              "its values.", field=where)
+        name = reading.get("name")
+        if not isinstance(name, str):
+            raise UploadError(f"{where} has no sensor name (\"name\").", field=f"{where}.name")
+        sensor = PUSH_SENSORS.get(name.lower())
+        if sensor is None:
+            continue
+        time_ns = reading.get("time")
+        if isinstance(time_ns, float) and time_ns.is_integer():
+            time_ns = int(time_ns)
+        elif isinstance(time_ns, str) and time_ns.strip().isdigit():
+            time_ns = int(time_ns)
+        if not isinstance(time_ns, int) or isinstance(time_ns, bool) \
+                or not _MIN_TIME_NS <= time_ns <= _MAX_TIME_NS:
+            raise UploadError(f"{where} ({name}) has no time in UTC epoch nanoseconds "
+                              f"(found {str(time_ns)[:40]!r}).", field=f"{where}.time")
+        values = reading.get("values", reading)
+        if not isinstance(values, dict):
+            raise UploadError(f"{where} ({name}) has values that are not an object.",
+                              field=f"{where}.values")
+        key = name.lower()
+        column = columns.get(key)
+        if column is None:
+            column = columns[key] = {"time": [], **{f: [] for f in sensor[1]}}
+        where = f"{where} ({name})"
+        optional = key == "location"
+        # a location's latitude and longitude may be missing: the fix is then left out
+        fields = [(f, _number(values.get(f), where=where, name=f, optional=optional))
+                  for f in sensor[1]]
+        column["time"].append(time_ns)
+        for f, v in fields:
+            column[f].append(v)
+    samples = max((len(columns[k]["time"]) for k in _SAMPLE_SENSORS if k in columns), default=0)
+    return columns, samples
+
+
+def push_span(columns: PushColumns) -> tuple[int, int] | None:
+    """The earliest and latest time (ns) of a message's readings, None when it has none."""
+    times = [t for column in columns.values() for t in (min(column["time"]),
+                                                        max(column["time"]))]
+    return (min(times), max(times)) if times else None
+
+
+def _cell(value: float) -> str:
+    return "" if value != value else repr(value)
+
+
+def push_export_zip(parts: list[PushColumns]) -> bytes:
+    """The readings of a session's messages (in any order, repeats included) as the zipped
+    CSV export the app would have written: one ``<Sensor>.csv`` per sensor with the columns
+    ``time`` and the sensor's fields, rows in time order; numbers exactly as pushed (a
+    missing location value is an empty cell, which :func:`read_members` reads as not known).
+    """
+    import io
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+        for key, (stem, fields) in PUSH_SENSORS.items():
+            found = [p[key] for p in parts if key in p and p[key]["time"]]
+            if not found:
+                continue
+            times = np.concatenate([np.asarray(c["time"], dtype=np.int64) for c in found])
+            order = np.argsort(times, kind="stable")
+            cols = [times[order].tolist()] + [
+                np.concatenate([np.asarray(c[f], dtype=float) for c in found])[order].tolist()
+                for f in fields]
+            lines = ["time," + ",".join(fields)]
+            lines += [",".join([str(row[0]), *map(_cell, row[1:])])
+                      for row in zip(*cols, strict=True)]
+            zf.writestr(f"{stem}.csv", "\n".join(lines) + "\n")
+    return buf.getvalue()

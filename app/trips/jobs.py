@@ -37,7 +37,9 @@ A worker killed while it processes a trip thus has it running again at most
 
 The sweep also drops raw uploads past their retention (:func:`drop_expired_uploads`):
 every ``raw_upload_retention_interval_s``, at most ``raw_upload_retention_batch`` at a time
-(again at the next sweep while a batch comes back full), only of trips done or failed.
+(again at the next sweep while a batch comes back full), only of trips done or failed; and
+it runs the steps the entry points give it (:class:`Sweeper`'s ``steps``): the push sessions
+that fell quiet become queued trips (``app/push/service.py``).
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from datetime import UTC, datetime, timedelta
 
@@ -324,11 +326,17 @@ class Sweeper:
 
     def __init__(self, *, session_factory: sessionmaker[Session], settings: Settings,
                  send: Callable[[str], None],
-                 take_turn: Callable[[], bool] | None = None) -> None:
+                 take_turn: Callable[[], bool] | None = None,
+                 steps: Sequence[Callable[..., list[str]]] = ()) -> None:
         self.session_factory = session_factory
         self.settings = settings
         self.send = send
         self.take_turn = take_turn or (lambda: True)
+        #: More steps of each sweep, given by the entry points (``app.run``, ``workers``):
+        #: ``step(session_factory=, settings=)`` commits what it does and returns the ids of
+        #: trips it queued, whose jobs are sent with the sweep's (the push sessions that fell
+        #: quiet, ``app.push.service.close_due_sessions``).
+        self.steps = tuple(steps)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         #: When (time.monotonic) the retention step is due next: at the first sweep.
@@ -361,6 +369,12 @@ class Sweeper:
         with self.session_factory() as session:
             ids = sweep(session=session, settings=self.settings, include_fresh=include_fresh)
             session.commit()
+        for step in self.steps:
+            try:
+                ids += step(session_factory=self.session_factory, settings=self.settings)
+            except Exception:
+                log.exception("sweep: the step %s failed; it runs again at the next sweep",
+                              getattr(step, "__name__", step))
         for trip_id in ids:
             try:
                 self.send(trip_id)

@@ -24,6 +24,7 @@ from app.core.db import Base, new_id, utcnow
 
 class TripStatus(StrEnum):
     queued = "queued"
+    recording = "recording"
     processing = "processing"
     done = "done"
     failed = "failed"
@@ -70,6 +71,9 @@ class Trip(Base):
     retry_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True))
     distance_m: Mapped[float | None] = mapped_column(Float)
     duration_s: Mapped[float | None] = mapped_column(Float)
+    #: Accelerometer samples of the recording (for a trip still ``recording``, those received
+    #: so far); None for trips stored before it was kept.
+    samples: Mapped[int | None] = mapped_column(Integer)
     #: Anomalies the engine found on the trip (published or not); None until it is done.
     anomaly_count: Mapped[int | None] = mapped_column(Integer)
     #: The result shown by GET /v1/trips/{id}: vehicle, anomalies, roughness.

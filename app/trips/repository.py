@@ -23,6 +23,13 @@ def lock(session: Session, trip_id: str) -> Trip | None:
     )
 
 
+def set_progress(session: Session, trip_id: str, *, duration_s: float, samples: int) -> None:
+    """A trip still recording (pushed live): its duration and samples so far."""
+    session.execute(update(Trip).where(Trip.id == trip_id, Trip.status == TripStatus.recording)
+                    .values(duration_s=duration_s, samples=samples)
+                    .execution_options(synchronize_session=False))
+
+
 def page_of_device(session: Session, device_id: str, *, limit: int,
                    offset: int) -> tuple[list[Trip], int]:
     """The device's trips, newest first (by the time they were received, then id), and how

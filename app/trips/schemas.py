@@ -19,7 +19,7 @@ _CAR = VehicleSettings()
 
 class TripAccepted(BaseModel):
     trip_id: str
-    status: Literal["queued", "processing", "done", "failed"]
+    status: Literal["recording", "queued", "processing", "done", "failed"]
 
 
 class LatLon(BaseModel):
@@ -126,14 +126,17 @@ class TripDiagnostics(BaseModel):
 class TripOut(BaseModel):
     trip_id: str
     client_trip_id: str
-    status: Literal["queued", "processing", "done", "failed"]
+    status: Literal["recording", "queued", "processing", "done", "failed"]
     error: str | None
     source: str
     notes: list[str]
     uploaded_at: datetime
     finished_at: datetime | None
     distance_m: float | None
-    duration_s: float | None
+    duration_s: float | None = Field(description="The recording's duration (s); while it is "
+                                     "recording (pushed live), the duration so far")
+    samples: int | None = Field(default=None, description="Accelerometer samples of the "
+                                "recording; while it is recording, those received so far")
     vehicle: TripVehicle | None
     anomalies: list[TripAnomaly]
     roughness: list[TripRoughness]
@@ -162,11 +165,14 @@ class TripSummary(BaseModel):
 
     trip_id: str
     client_trip_id: str
-    status: Literal["queued", "processing", "done", "failed"]
+    status: Literal["recording", "queued", "processing", "done", "failed"]
     source: str = Field(description="The upload's format (pavetrace-json, or the phone app's)")
     uploaded_at: datetime = Field(description="When the upload was received")
     finished_at: datetime | None = Field(description="When processing ended (done or failed)")
-    duration_s: float | None = Field(description="The recording's duration (s)")
+    duration_s: float | None = Field(description="The recording's duration (s); while it is "
+                                     "recording (pushed live), the duration so far")
+    samples: int | None = Field(default=None, description="Accelerometer samples of the "
+                                "recording; while it is recording, those received so far")
     distance_m: float | None = Field(description="The distance driven (m), once done")
     anomalies: int | None = Field(
         description="Anomalies the engine found on the trip, published or not; null until it "

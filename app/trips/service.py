@@ -69,6 +69,7 @@ def create_trip(*, session: Session, device: Device, upload: Upload) -> tuple[Tr
                 start_time_known=upload.decoded.start_time_known, wheelbase_m=upload.wheelbase_m,
                 uploaded_at=now, enqueued_at=now, attempts=0,
                 duration_s=upload.decoded.recording.duration_s,
+                samples=int(upload.decoded.recording.accelerometer.t.size),
             )
             session.add(trip)
             session.flush()
@@ -105,7 +106,8 @@ def trip_out(trip: Trip, vehicle_external_id: str | None,
         trip_id=trip.id, client_trip_id=trip.client_trip_id, status=trip.status,
         error=trip.error, source=trip.source, notes=list(trip.notes or []),
         uploaded_at=as_utc(trip.uploaded_at), finished_at=as_utc(trip.finished_at),
-        distance_m=trip.distance_m, duration_s=trip.duration_s, vehicle=vehicle,
+        distance_m=trip.distance_m, duration_s=trip.duration_s, samples=trip.samples,
+        vehicle=vehicle,
         anomalies=result.get("anomalies", []), roughness=result.get("roughness", []),
         diagnostics=result.get("diagnostics"), warnings=result.get("warnings", []),
         upload_kept=upload_kept, upload_dropped_at=as_utc(upload_dropped_at),
@@ -136,7 +138,8 @@ def list_trips(*, session: Session, device: Device, limit: int,
     return [TripSummary(
         trip_id=t.id, client_trip_id=t.client_trip_id, status=t.status, source=t.source,
         uploaded_at=as_utc(t.uploaded_at), finished_at=as_utc(t.finished_at),
-        duration_s=t.duration_s, distance_m=t.distance_m, anomalies=t.anomaly_count,
+        duration_s=t.duration_s, samples=t.samples, distance_m=t.distance_m,
+        anomalies=t.anomaly_count,
         anomalies_published=published.get(t.id, 0), upload_kept=uploads[t.id][0],
     ) for t in rows], matched
 

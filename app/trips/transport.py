@@ -11,8 +11,11 @@ from app.core.errors import InvalidInput, PayloadTooLarge, UnsupportedMediaType
 from app.trips.decoding import Upload, read_upload
 
 
-def decode_transfer(body: bytes, content_encoding: str | None, settings: Settings) -> bytes:
-    """Undo ``Content-Encoding: gzip`` with the size limit applied to the decompressed body."""
+def decode_transfer(body: bytes, content_encoding: str | None, settings: Settings,
+                    limit: int | None = None) -> bytes:
+    """Undo ``Content-Encoding: gzip`` with the size limit (``limit``, else
+    ``max_body_bytes``) applied to the decompressed body."""
+    limit = settings.max_body_bytes if limit is None else limit
     enc = (content_encoding or "identity").strip().lower()
     if enc in ("", "identity"):
         return body
@@ -22,12 +25,11 @@ def decode_transfer(body: bytes, content_encoding: str | None, settings: Setting
             field="Content-Encoding")
     d = zlib.decompressobj(16 + zlib.MAX_WBITS)
     try:
-        out = d.decompress(body, settings.max_body_bytes + 1)
+        out = d.decompress(body, limit + 1)
     except zlib.error:
         raise InvalidInput("The body is not valid gzip.", field="Content-Encoding") from None
-    if len(out) > settings.max_body_bytes or d.unconsumed_tail:
-        raise PayloadTooLarge(
-            f"The decompressed body is larger than the limit of {settings.max_body_bytes} bytes.")
+    if len(out) > limit or d.unconsumed_tail:
+        raise PayloadTooLarge(f"The decompressed body is larger than the limit of {limit} bytes.")
     if not d.eof:
         raise InvalidInput("The gzip body is truncated.", field="Content-Encoding")
     if d.unused_data:

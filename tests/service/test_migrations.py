@@ -79,11 +79,14 @@ _NEW_COLUMNS = {("detections", "severity_mps2"), ("detections", "height_resolved
 #: Columns that later revisions add (0003: the job lease), absent at 0002.
 _LATER_COLUMNS = {("trips", "lease_expires_at"), ("trips", "lease_owner"), ("trips", "retry_at"),
                   ("devices", "revoked_at"), ("trips", "anomaly_count"),
-                  ("trip_uploads", "dropped_at")}
-#: Indexes that later revisions add (0005: a device's trips, the uploads still kept).
-_LATER_INDEXES = {"ix_trips_device_id_uploaded_at", "ix_trip_uploads_kept"}
-#: Tables that later revisions add (0004: agency keys), absent at 0002.
-_LATER_TABLES = {"agency_keys"}
+                  ("trip_uploads", "dropped_at"), ("trips", "samples")}
+#: Indexes that later revisions add (0005: a device's trips, the uploads still kept; 0006: the
+#: push sessions' and messages').
+_LATER_INDEXES = {"ix_trips_device_id_uploaded_at", "ix_trip_uploads_kept",
+                  "ix_push_secrets_device_id", "ix_push_sessions_status_last_message_at",
+                  "ix_push_sessions_trip_id", "ix_push_messages_push_session_id"}
+#: Tables that later revisions add (0004: agency keys; 0006: push), absent at 0002.
+_LATER_TABLES = {"agency_keys", "push_secrets", "push_sessions", "push_messages"}
 
 
 def _but_later_columns(diffs: list) -> list:

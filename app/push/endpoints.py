@@ -1,0 +1,126 @@
+"""The push routes: a device's push URL (its bearer token), and the URL Sensor Logger posts
+its messages to (the secret in its path; no other authentication, since the app cannot be
+relied on to send a header). The secret never reaches a log: :func:`hide_push_secrets`
+takes it out of the access log's lines."""
+
+from __future__ import annotations
+
+import logging
+import re
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Request, Response
+from fastapi.concurrency import run_in_threadpool
+
+from app.core.deps import RuntimeDep, SessionDep, SettingsDep
+from app.core.errors import UNAUTHORIZED, NotFound, PayloadTooLarge, error_response
+from app.devices.deps import CurrentDevice
+from app.push import service
+from app.push.schemas import PushAccepted, PushUrl
+from app.trips.transport import decode_transfer
+
+router = APIRouter(tags=["push"])
+
+_SECRET = re.compile(re.escape(service.PUSH_PATH) + r"[^/?#\s\"']+")
+#: What a secret is replaced with in a log line.
+HIDDEN = service.PUSH_PATH + "{secret}"
+
+
+class _HideSecrets(logging.Filter):
+    """Replaces the secret of a push URL in a record's message and arguments."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if isinstance(record.msg, str) and service.PUSH_PATH in record.msg:
+            record.msg = _SECRET.sub(HIDDEN, record.msg)
+        if isinstance(record.args, tuple) and any(
+                isinstance(a, str) and service.PUSH_PATH in a for a in record.args):
+            record.args = tuple(_SECRET.sub(HIDDEN, a) if isinstance(a, str) else a
+                                for a in record.args)
+        return True
+
+
+#: The loggers that write request paths: uvicorn's access log, and the agency request log.
+PATH_LOGGERS = ("uvicorn.access", "uvicorn.error", "pavetrace.agency_requests")
+
+
+def hide_push_secrets() -> None:
+    """Keep push secrets out of the loggers that write request paths (once per process)."""
+    for name in PATH_LOGGERS:
+        logger = logging.getLogger(name)
+        if not any(isinstance(f, _HideSecrets) for f in logger.filters):
+            logger.addFilter(_HideSecrets())
+
+
+@router.post("/v1/devices/me/push-url", status_code=201, response_model=PushUrl,
+             tags=["devices"], responses={**UNAUTHORIZED})
+def create_push_url(request: Request, session: SessionDep, settings: SettingsDep,
+                    device: CurrentDevice) -> PushUrl:
+    """A new push URL for this device, to paste into Sensor Logger (Settings, Data Streaming,
+    HTTP Push); shown this once. The URL before stops working. Each recording the app pushes
+    to it becomes one of the device's trips."""
+    row, path = service.create_push_url(session=session, device=device)
+    # The answer goes only to the device that asked, with its token: the address it reached
+    # the service at cannot mislead anyone else (links in other answers never use it).
+    base = settings.public_base_url or str(request.base_url).rstrip("/")
+    return PushUrl(url=base + path, path=path, created_at=row.created_at,
+                   quiet_s=settings.push_quiet_s)
+
+
+@router.delete("/v1/devices/me/push-url", status_code=204, response_class=Response,
+               tags=["devices"], responses={**UNAUTHORIZED})
+def revoke_push_url(session: SessionDep, device: CurrentDevice) -> Response:
+    """Revoke this device's push URL: messages sent to it are refused (404) from now on. A
+    recording already pushed still becomes a trip."""
+    service.revoke_push_url(session=session, device=device)
+    return Response(status_code=204)
+
+
+Secret = Annotated[str, Path(min_length=1, max_length=200,
+                             description="The secret of the device's push URL")]
+
+
+def _receive(session, secret: str, body: bytes, content_encoding: str | None,
+             settings) -> PushAccepted:
+    data = decode_transfer(body, content_encoding, settings,
+                           limit=settings.push_max_message_bytes)
+    device = service.device_for_secret(session=session, secret=secret)
+    if device is None:
+        raise NotFound("This push URL is not valid (revoked, replaced by a newer one, or never "
+                       "issued); get one from POST /v1/devices/me/push-url.", field="secret")
+    msg = service.read_message(data)
+    return service.receive(session=session, device=device, msg=msg)
+
+
+@router.post(
+    "/v1/push/sensorlogger/{secret}", response_model=PushAccepted,
+    openapi_extra={"requestBody": {"required": True, "description": "One message of Sensor "
+                                   "Logger's HTTP Push (Content-Encoding: gzip is accepted)",
+                                   "content": {"application/json": {"schema": {
+                                       "type": "object"}}}}},
+    responses={
+        404: error_response("No live push URL holds this secret"),
+        413: error_response("The message is larger than PAVETRACE_PUSH_MAX_MESSAGE_BYTES "
+                            "(also after gzip)"),
+        415: error_response("A Content-Encoding other than gzip"),
+        422: error_response("The message is not Sensor Logger's (the sentence says what, "
+                            "field where)"),
+    })
+async def push_message(request: Request, session: SessionDep, runtime: RuntimeDep,
+                       secret: Secret) -> PushAccepted:
+    """One message of Sensor Logger's HTTP Push: stored before the 200 (a repeat of a stored
+    messageId is answered 200 and kept once). A session's first message makes its trip,
+    recording; once no message came for PAVETRACE_PUSH_QUIET_S the trip is queued."""
+    settings = runtime.settings
+    limit = settings.push_max_message_bytes
+    declared = request.headers.get("content-length", "")
+    if declared.isdigit() and int(declared) > limit:
+        raise PayloadTooLarge(f"The message is larger than the limit of {limit} bytes "
+                              "(PAVETRACE_PUSH_MAX_MESSAGE_BYTES).")
+    body = bytearray()
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > limit:
+            raise PayloadTooLarge(f"The message is larger than the limit of {limit} bytes "
+                                  "(PAVETRACE_PUSH_MAX_MESSAGE_BYTES).")
+    return await run_in_threadpool(_receive, session, secret, bytes(body),
+                                   request.headers.get("content-encoding"), settings)

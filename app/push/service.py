@@ -1,0 +1,339 @@
+"""Sensor Logger's HTTP Push into trips.
+
+- **A push URL per device** (:func:`create_push_url`): ``/v1/push/sensorlogger/{secret}``, its
+  secret 32 random bytes kept only as its SHA-256 hash (``app.devices.service``'s tokens), so
+  that the app, which cannot be relied on to send an ``Authorization`` header, needs only the
+  URL. A new URL revokes the one before; the device's revocation stops its URLs too. The
+  secret is never logged (``app.push.endpoints.hide_push_secrets``).
+- **Every message stored before its 200** (:func:`receive`), keyed by device, ``sessionId``
+  and ``messageId``: the app sends each at most once (PUSHING.md: quality of service 0), so
+  some are lost, some come late, some twice; a repeat is answered 200 and stored once, a late
+  one takes its place by the time of its readings when the session is assembled. What is
+  stored are the readings pavetrace uses (``app.importers.sensorlogger.push_readings``), as
+  compressed JSON columns.
+- **A session's first message makes its trip**, ``recording``, listed by ``GET /v1/trips``,
+  with its duration and samples so far. A session longer than the longest recording the
+  engine accepts (``MAX_DURATION_S``) is closed and goes on as the next part, a trip of its
+  own; a session that comes back after it was closed goes on the same way.
+- **Quiet sessions become trips** (:func:`close_due_sessions`, a step of the one sweep of
+  ``app.trips.jobs``): once no message came for ``push_quiet_s``, the session's messages are
+  written, in time order, as the zipped CSV export the app would have written
+  (``app.importers.sensorlogger.push_export_zip``; a lost message leaves a gap, which the
+  engine cuts at), stored as the trip's raw upload, and the trip is queued exactly like an
+  upload, with ``source`` ``sensorlogger-push``; its messages are dropped in the same
+  transaction. The database is the only store: any number of API processes may take a
+  session's messages, and nothing is lost or counted twice across a restart.
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import logging
+import zlib
+from dataclasses import dataclass
+from datetime import timedelta
+
+import orjson
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.core.config import Settings
+from app.core.db import as_utc, database_now, utcnow
+from app.core.errors import Conflict, InvalidInput
+from app.devices.models import Device
+from app.devices.service import hash_token, new_token
+from app.engine.recording import MAX_DURATION_S
+from app.importers import UploadError
+from app.importers.sensorlogger import PushColumns, push_export_zip, push_readings, push_span
+from app.push import repository
+from app.push.models import PushMessage, PushSecret, PushSession, SessionStatus
+from app.push.schemas import PushAccepted
+from app.trips import repository as trips_repository
+from app.trips.models import Trip, TripStatus, TripUpload
+
+log = logging.getLogger(__name__)
+
+#: Where the app pushes: this, then the secret.
+PUSH_PATH = "/v1/push/sensorlogger/"
+#: The ``source`` of a trip made of pushed messages.
+SOURCE = "sensorlogger-push"
+#: Sessions closed by one sweep at most (each in a transaction of its own); more wait for
+#: the next sweep, so that the sweep's other steps are never held up for long.
+CLOSE_BATCH = 20
+#: The longest ``sessionId`` and ``deviceId`` kept (the app's are UUIDs, 36 characters).
+MAX_ID_CHARS = 100
+#: Attempts at placing a message when another process created or closed its session at the
+#: same moment (each attempt sees what the other committed).
+PLACE_ATTEMPTS = 3
+
+
+# -- push URLs ------------------------------------------------------------------------------
+
+def create_push_url(*, session: Session, device: Device) -> tuple[PushSecret, str]:
+    """A new push secret for the device (the ones before stop working); returns the row and
+    the URL's path, which holds the secret (shown this once)."""
+    now = utcnow()
+    repository.revoke_secrets(session, device.id, now)
+    secret = new_token()
+    row = PushSecret(device_id=device.id, secret_hash=hash_token(secret), created_at=now)
+    session.add(row)
+    session.flush()
+    return row, PUSH_PATH + secret
+
+
+def revoke_push_url(*, session: Session, device: Device) -> int:
+    return repository.revoke_secrets(session, device.id, utcnow())
+
+
+def device_for_secret(*, session: Session, secret: str) -> Device | None:
+    """The device whose live push URL holds ``secret`` (None for a revoked device)."""
+    if len(secret) > 200:
+        return None
+    row = repository.live_secret(session, hash_token(secret))
+    if row is None:
+        return None
+    device = session.get(Device, row.device_id)
+    return device if device is not None and device.revoked_at is None else None
+
+
+# -- one message ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Incoming:
+    """One push message, checked: its ids and the readings pavetrace uses."""
+
+    message_id: int
+    session_key: str
+    app_device_id: str | None
+    columns: PushColumns
+    readings: int
+    samples: int
+    first_ns: int
+    last_ns: int
+
+
+def _text_id(body: dict, name: str, *, required: bool) -> str | None:
+    value = body.get(name)
+    if value is None and not required:
+        return None
+    if isinstance(value, int) and not isinstance(value, bool):
+        value = str(value)
+    if not isinstance(value, str) or not value.strip():
+        raise InvalidInput(f"{name} is missing or not a string; Sensor Logger sends the same "
+                           f"{name} with every message of a recording.", field=name)
+    if len(value) > MAX_ID_CHARS:
+        raise InvalidInput(f"{name} is longer than {MAX_ID_CHARS} characters.", field=name)
+    return value
+
+
+def read_message(data: bytes) -> Incoming:
+    """A push message's body, checked (422 with a sentence for what is wrong)."""
+    try:
+        body = orjson.loads(data)
+    except orjson.JSONDecodeError as exc:
+        raise InvalidInput(f"The body is not valid JSON: {exc}.", field="body") from None
+    if not isinstance(body, dict):
+        raise InvalidInput("The body is not a JSON object; Sensor Logger pushes "
+                           '{"messageId", "sessionId", "deviceId", "payload"}.', field="body")
+    message_id = body.get("messageId")
+    if not isinstance(message_id, int) or isinstance(message_id, bool) \
+            or not 0 <= message_id < 2**62:
+        raise InvalidInput("messageId is missing or not a whole number of 0 or more.",
+                           field="messageId")
+    session_key = _text_id(body, "sessionId", required=True)
+    app_device = _text_id(body, "deviceId", required=False)
+    if "payload" not in body:
+        raise InvalidInput("payload is missing; it holds the message's readings.",
+                           field="payload")
+    try:
+        columns, samples = push_readings(body["payload"])
+    except UploadError as exc:
+        raise InvalidInput(exc.message, field=exc.field) from None
+    span = push_span(columns)
+    first_ns, last_ns = span if span is not None else (0, 0)
+    return Incoming(message_id=message_id, session_key=session_key, app_device_id=app_device,
+                    columns=columns, readings=sum(len(c["time"]) for c in columns.values()),
+                    samples=samples, first_ns=first_ns, last_ns=last_ns)
+
+
+def message_blob(columns: PushColumns) -> bytes:
+    """The readings as stored: JSON columns (times as integers, missing values null),
+    zlib level 1."""
+    return zlib.compress(orjson.dumps(columns), 1)
+
+
+def read_blob(data: bytes) -> PushColumns:
+    return orjson.loads(zlib.decompress(data))
+
+
+def _new_part(session: Session, device: Device, msg: Incoming, part: int, now) -> PushSession:
+    """A session part and its trip, recording, from its first message."""
+    trip = Trip(
+        device_id=device.id, client_trip_id=f"sensorlogger-push:{msg.session_key}:{part}",
+        status=TripStatus.recording, source=SOURCE, notes=[], start_time_known=True,
+        uploaded_at=now, enqueued_at=now, attempts=0,
+        duration_s=(msg.last_ns - msg.first_ns) / 1e9, samples=msg.samples)
+    session.add(trip)
+    session.flush()
+    row = PushSession(
+        device_id=device.id, session_key=msg.session_key, part=part,
+        app_device_id=msg.app_device_id, trip_id=trip.id, status=SessionStatus.recording,
+        first_message_at=now, last_message_at=now, first_time_ns=msg.first_ns,
+        last_time_ns=msg.last_ns, messages=1, repeats=0, max_message_id=msg.message_id,
+        samples=msg.samples)
+    session.add(row)
+    session.flush()
+    return row
+
+
+def _store(session: Session, device: Device, msg: Incoming, push_session_id: str, now) -> None:
+    session.add(PushMessage(
+        device_id=device.id, session_key=msg.session_key, message_id=msg.message_id,
+        push_session_id=push_session_id, first_time_ns=msg.first_ns, last_time_ns=msg.last_ns,
+        readings=msg.readings, received_at=now, data=message_blob(msg.columns)))
+    session.flush()
+
+
+def _too_long(first_ns: int, last_ns: int) -> bool:
+    return (last_ns - first_ns) / 1e9 > MAX_DURATION_S
+
+
+def _place(session: Session, device: Device, msg: Incoming, now) -> PushAccepted | None:
+    """One attempt at storing the message in its session's open part (made when need be);
+    None when another transaction got in the way (the caller tries again)."""
+    accepted = PushAccepted(outcome="stored", trip_id=None, message_id=msg.message_id)
+    latest = repository.latest_part(session, device.id, msg.session_key)
+    if latest is not None and latest.status != SessionStatus.recording \
+            and msg.message_id <= latest.max_message_id:
+        # a message of a part already closed (or being closed): too late to be used
+        return accepted.model_copy(update={"outcome": "late", "trip_id": latest.trip_id})
+    if latest is not None and latest.status == SessionStatus.recording:
+        if _too_long(min(latest.first_time_ns, msg.first_ns),
+                     max(latest.last_time_ns, msg.last_ns)):
+            repository.mark_full(session, latest.id)
+            log.info("push session part %s reached the longest trip (%g s): closed, the "
+                     "session goes on as part %d", latest.id, MAX_DURATION_S, latest.part + 1)
+        else:
+            with session.begin_nested():
+                span = repository.extend(session, latest.id, now=now, first_ns=msg.first_ns,
+                                         last_ns=msg.last_ns, message_id=msg.message_id,
+                                         samples=msg.samples)
+                if span is None:  # closed meanwhile: it goes to the next part
+                    return None
+                _store(session, device, msg, latest.id, now)
+            first, last, samples = span
+            trips_repository.set_progress(session, latest.trip_id,
+                                          duration_s=(last - first) / 1e9, samples=samples)
+            return accepted.model_copy(update={"trip_id": latest.trip_id})
+    part = 0 if latest is None else latest.part + 1
+    with session.begin_nested():
+        row = _new_part(session, device, msg, part, now)
+        _store(session, device, msg, row.id, now)
+    return accepted.model_copy(update={"trip_id": row.trip_id})
+
+
+def receive(*, session: Session, device: Device, msg: Incoming) -> PushAccepted:
+    """Store one message in its session (its first makes the trip); a repeat of a stored
+    message is counted and not stored again. Runs in the request's transaction: the 200 goes
+    out after its commit."""
+    if msg.readings == 0:
+        return PushAccepted(outcome="empty", trip_id=None, message_id=msg.message_id)
+    for _ in range(PLACE_ATTEMPTS):
+        stored_in = repository.message_exists(session, device.id, msg.session_key,
+                                              msg.message_id)
+        if stored_in is not None:
+            repository.count_repeat(session, stored_in)
+            row = session.get(PushSession, stored_in)
+            return PushAccepted(outcome="repeat", trip_id=row.trip_id if row else None,
+                                message_id=msg.message_id)
+        now = database_now(session)
+        try:
+            accepted = _place(session, device, msg, now)
+        except IntegrityError:  # the same message, or the session's new part, stored at once
+            accepted = None
+        if accepted is not None:
+            return accepted
+    raise Conflict("The message's session changed under it several times at once; send it "
+                   "again.", field="sessionId")
+
+
+# -- closing sessions (a step of the sweep) ------------------------------------------------
+
+def _notes(row: PushSession, messages: list[PushMessage]) -> list[str]:
+    ids = [m.message_id for m in messages]
+    span = max(ids) - min(ids) + 1
+    missing = span - len(ids)
+    notes = [f"Pushed live by Sensor Logger (HTTP Push): {len(ids)} messages, messageId "
+             f"{min(ids)} to {max(ids)}" + (f", part {row.part + 1} of the session" if row.part
+                                           else "") + "."]
+    if missing:
+        notes.append(f"{missing} messages between those never arrived; their readings are "
+                     "gaps, where the recording is cut.")
+    if row.repeats:
+        notes.append(f"{row.repeats} messages arrived more than once and were used once.")
+    if row.status == SessionStatus.full:
+        notes.append(f"The session was longer than the longest trip accepted "
+                     f"({MAX_DURATION_S / 3600:g} h): it goes on as another trip.")
+    return notes
+
+
+def close_session(*, session: Session, push_session_id: str, settings: Settings) -> str | None:
+    """Make the session's trip, if it is due (quiet for ``push_quiet_s``, or full) and no
+    other process is closing it: its messages assembled in time order into the export the app
+    would have written, stored as the trip's raw upload, the trip queued, the messages
+    dropped. Returns the trip's id (its job to send once this commits), or None."""
+    row = repository.lock_open(session, push_session_id)
+    if row is None:
+        return None
+    now = database_now(session)
+    quiet_before = now - timedelta(seconds=settings.push_quiet_s)
+    if row.status == SessionStatus.recording and as_utc(row.last_message_at) >= quiet_before:
+        return None  # a message came meanwhile
+    trip = trips_repository.lock(session, row.trip_id)
+    messages = repository.messages_of(session, row.id)
+    if trip is None or trip.status != TripStatus.recording or not messages:
+        row.status, row.closed_at = SessionStatus.closed, now
+        repository.drop_messages(session, row.id)
+        return None
+    export = push_export_zip([read_blob(m.data) for m in messages])
+    session.add(TripUpload(
+        trip_id=trip.id, content_type="application/zip",
+        filename=f"sensorlogger-push-{row.session_key[:60]}-{row.part}.zip",
+        size_bytes=len(export), sha256=hashlib.sha256(export).hexdigest(),
+        data=gzip.compress(export, 1, mtime=0)))
+    trip.status, trip.enqueued_at, trip.retry_at = TripStatus.queued, now, None
+    trip.notes = _notes(row, messages)
+    trip.duration_s = (row.last_time_ns - row.first_time_ns) / 1e9
+    trip.samples = row.samples
+    dropped = repository.drop_messages(session, row.id)
+    row.status, row.closed_at = SessionStatus.closed, now
+    log.info("push session part %s closed: trip %s queued from %d messages", row.id, trip.id,
+             dropped)
+    return trip.id
+
+
+def close_due_sessions(*, session_factory: sessionmaker[Session], settings: Settings,
+                       limit: int = CLOSE_BATCH) -> list[str]:
+    """The sweep's push step: close the sessions that are due, each in its own transaction;
+    returns the ids of the trips whose jobs to send."""
+    with session_factory() as session:
+        now = database_now(session)
+        ids = repository.due(session, quiet_before=now - timedelta(
+            seconds=settings.push_quiet_s), limit=limit)
+        session.rollback()
+    queued = []
+    for push_session_id in ids:
+        with session_factory() as session:
+            try:
+                trip_id = close_session(session=session, push_session_id=push_session_id,
+                                        settings=settings)
+                session.commit()
+            except Exception:
+                session.rollback()
+                log.exception("push session part %s could not be closed; the next sweep "
+                              "tries again", push_session_id)
+                continue
+        if trip_id is not None:
+            queued.append(trip_id)
+    return queued
