@@ -557,22 +557,23 @@ _MIN_TIME_NS, _MAX_TIME_NS = 10**17, 2**63 - 1
 PushColumns = dict[str, dict[str, list]]
 
 
-def _number(value, *, where: str, name: str, optional: bool) -> float:
+def _number(value, *, where: str, sensor: str, name: str, optional: bool) -> float:
     if isinstance(value, bool):
         value = None
+    said = f"{where} ({sensor})"
     if value is None or (isinstance(value, str) and value.strip().lower() in ("", "nan")):
         if optional:
             return float("nan")
-        raise UploadError(f"{where} has no number for {name!r}.", field=f"{where}.{name}")
+        raise UploadError(f"{said} has no number for {name!r}.", field=f"{where}.{name}")
     try:
         out = float(value)
     except (TypeError, ValueError):
-        raise UploadError(f"{where} holds {str(value)[:40]!r} for {name!r}, which is not a "
+        raise UploadError(f"{said} holds {str(value)[:40]!r} for {name!r}, which is not a "
                           "number.", field=f"{where}.{name}") from None
     if out != out or out in (float("inf"), float("-inf")):
         if optional:
             return float("nan")
-        raise UploadError(f"{where} holds a value for {name!r} that is not finite.",
+        raise UploadError(f"{said} holds a value for {name!r} that is not finite.",
                           field=f"{where}.{name}")
     return out
 
@@ -614,11 +615,10 @@ def push_readings(payload) -> tuple[PushColumns, int]:
         column = columns.get(key)
         if column is None:
             column = columns[key] = {"time": [], **{f: [] for f in sensor[1]}}
-        where = f"{where} ({name})"
         optional = key == "location"
         # a location's latitude and longitude may be missing: the fix is then left out
-        fields = [(f, _number(values.get(f), where=where, name=f, optional=optional))
-                  for f in sensor[1]]
+        fields = [(f, _number(values.get(f), where=where, sensor=name, name=f,
+                              optional=optional)) for f in sensor[1]]
         column["time"].append(time_ns)
         for f, v in fields:
             column[f].append(v)

@@ -202,13 +202,17 @@ def wait_until(predicate, timeout: float, what: str, interval: float = 0.2):
 #: Rate limits of the shared test apps, whose modules register far more devices from the test
 #: client's one address than the defaults allow (test_device_lifecycle.py tests the limits).
 TEST_RATE_LIMITS = {"registration_rate_limit": "10000/hour", "upload_rate_limit": "10000/hour"}
+#: The quiet period after which a pushed session becomes a trip in the shared test apps (s):
+#: short, so that test_push.py need not wait the default two minutes.
+TEST_PUSH_QUIET_S = 3.0
 
 
 @pytest.fixture(scope="module")
 def embedded_settings(tmp_path_factory) -> Settings:
     """The embedded default: SQLite migrated on start, the in-process worker."""
     path = tmp_path_factory.mktemp("embedded") / "pavetrace.sqlite3"
-    return Settings(database_url=f"sqlite:///{path}", sweep_interval_s=1.0, **TEST_RATE_LIMITS)
+    return Settings(database_url=f"sqlite:///{path}", sweep_interval_s=1.0,
+                    push_quiet_s=TEST_PUSH_QUIET_S, **TEST_RATE_LIMITS)
 
 
 def worker_command() -> list[str]:
@@ -228,9 +232,11 @@ def production_settings(tmp_path_factory) -> Iterator[Settings]:
     url = fresh_postgres_database(name)
     migrate(url=url)
     settings = Settings(database_url=url, broker_url=broker, migrate_on_start=False,
-                        sweep_interval_s=2.0, stuck_after_s=20.0, **TEST_RATE_LIMITS)
+                        sweep_interval_s=2.0, stuck_after_s=20.0,
+                        push_quiet_s=TEST_PUSH_QUIET_S, **TEST_RATE_LIMITS)
     env = {**os.environ, "PAVETRACE_DATABASE_URL": url, "PAVETRACE_BROKER_URL": broker,
            "PAVETRACE_SWEEP_INTERVAL_S": "2", "PAVETRACE_STUCK_AFTER_S": "20",
+           "PAVETRACE_PUSH_QUIET_S": str(TEST_PUSH_QUIET_S),
            "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     log_path = tmp_path_factory.mktemp("worker") / "worker.log"
     with open(log_path, "w") as log:

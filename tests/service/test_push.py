@@ -1,0 +1,384 @@
+"""Sensor Logger's HTTP Push through the whole service, on the embedded default (SQLite, the
+in-process worker, and ``pavetrace serve`` killed between messages) and on the production
+stack (PostgreSQL with PostGIS, Redis, a real ``pavetrace worker``).
+
+A simulated drive is written as the app's push messages (``app.simulator.push``) and
+posted with 5 % of them duplicated and 5 % reordered, and 5 % lost: the trip it makes is
+``recording`` from the first message, then, once the session is quiet, gives the anomalies
+of the same drive uploaded as the app's export (within 5 cm and 1 mm when no message was
+lost; when some were, no anomaly where a loss left a gap)."""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import func, select
+
+from app.anomalies.geo import distance_m
+from app.main import create_app
+from app.push.models import PushMessage, PushSecret, PushSession
+from app.simulator.export import sensorlogger_zip
+from app.simulator.halfcar import random_car
+from app.simulator.push import sensorlogger_push_messages
+from app.simulator.road import make_road
+from app.simulator.trip import simulate_trip
+from app.trips.models import TripUpload
+
+from .conftest import TEST_PUSH_QUIET_S, wait_until
+from .phone import PushingPhone, unreliable_delivery
+
+ROOT = Path(__file__).resolve().parents[2]
+#: The issue's tolerances between a pushed drive and the same drive uploaded as one file.
+SAME_POSITION_M = 0.05
+SAME_HEIGHT_M = 0.001
+#: With messages lost, the car is identified from less driving and the GPS has gaps: an
+#: anomaly away from the gaps is still the file's, within these (measured: 0.47 m and 4 mm
+#: at most over four delivery seeds of this drive).
+NEAR_POSITION_M = 1.0
+NEAR_HEIGHT_M = 0.01
+
+
+@pytest.fixture(scope="module")
+def drive():
+    """About 90 s over 500 m at up to 8 m/s, three bumps and two potholes."""
+    road = make_road(11, length_m=500.0, n_bumps=3, n_potholes=2, margin_m=100.0,
+                     bump_length_m=(0.5, 1.0), bump_height_m=(0.05, 0.09),
+                     pothole_depth_m=(0.04, 0.07), pothole_length_m=(0.6, 1.2))
+    return simulate_trip(road, random_car(np.random.default_rng(3)), seed=5,
+                         cruise_speed_mps=8.0)
+
+
+@pytest.fixture(scope="module", params=["embedded", pytest.param("production",
+                                                                  marks=pytest.mark.postgres)])
+def stack(request):
+    name = "embedded_settings" if request.param == "embedded" else "production_settings"
+    settings = request.getfixturevalue(name)
+    with TestClient(create_app(settings)) as client:
+        yield request.param, settings, client
+
+
+@pytest.fixture(scope="module")
+def uploaded(stack, drive) -> dict:
+    """The same drive uploaded as the app's zipped CSV export, processed."""
+    _kind, _settings, client = stack
+    phone = PushingPhone(client, "uploads its export")
+    r = client.post("/v1/trips", content=sensorlogger_zip(drive.recording),
+                    headers={**phone.headers, "Content-Type": "application/zip"})
+    assert r.status_code == 202, r.text
+    done = phone.wait(r.json()["trip_id"])
+    assert done["status"] == "done", done["error"]
+    assert len(done["anomalies"]) >= 3
+    return done
+
+
+def _match(found: list[dict], reference: list[dict], *, position_m: float,
+           height_m: float) -> None:
+    """Every anomaly found is one of the reference's: the same type, within the bounds."""
+    for a in found:
+        best = min(reference, key=lambda b: distance_m(a["lat"], a["lon"], b["lat"], b["lon"]))
+        off = distance_m(a["lat"], a["lon"], best["lat"], best["lon"])
+        assert (a["type"], off <= position_m, abs(a["height_m"] - best["height_m"]) <= height_m
+                ) == (best["type"], True, True), (a, best, off)
+
+
+def _rows(client, model, **where) -> int:
+    with client.app.state.runtime.session_factory() as s:
+        return s.scalar(select(func.count()).select_from(model).filter_by(**where))
+
+
+def test_a_pushed_drive_records_then_gives_the_anomalies_of_its_export(stack, drive, uploaded):
+    kind, _settings, client = stack
+    phone = PushingPhone(client, "pushes")
+    phone.push_url()
+    messages = sensorlogger_push_messages(drive.recording, session_id=f"clean-{kind}")
+    sent, lost = unreliable_delivery(messages, np.random.default_rng(1), lost=0.0)
+    assert not lost
+    assert len(sent) > len(messages)
+    half = len(sent) // 2
+    answers = phone.push_all(sent[:half])
+    trip_id = answers[0]["trip_id"]
+
+    # the trip exists from the first message: recording, with its duration and samples so far
+    live = phone.trip(trip_id).json()
+    assert (live["status"], live["source"]) == ("recording", "sensorlogger-push")
+    assert 0 < live["duration_s"] < drive.recording.duration_s
+    assert 0 < live["samples"] < drive.recording.accelerometer.t.size
+    listed = client.get("/v1/trips", headers=phone.headers).json()["trips"]
+    assert [(t["trip_id"], t["status"]) for t in listed] == [(trip_id, "recording")]
+
+    answers += phone.push_all(sent[half:])
+    assert {a["trip_id"] for a in answers} == {trip_id}
+    outcomes = [a["outcome"] for a in answers]
+    assert (outcomes.count("stored"), outcomes.count("repeat")) == (
+        len(messages), len(sent) - len(messages))
+    assert phone.trip(trip_id).json()["samples"] == drive.recording.accelerometer.t.size
+
+    done = phone.wait(trip_id)
+    assert done["status"] == "done", done["error"]
+    assert done["samples"] == drive.recording.accelerometer.t.size
+    assert any("more than once" in n for n in done["notes"])
+    assert len(done["anomalies"]) == len(uploaded["anomalies"])
+    _match(done["anomalies"], uploaded["anomalies"], position_m=SAME_POSITION_M,
+           height_m=SAME_HEIGHT_M)
+    # the messages went once the trip was stored; its raw upload is the app's export
+    assert _rows(client, PushMessage, device_id=phone.device_id) == 0
+    assert _rows(client, TripUpload, trip_id=trip_id) == 1
+
+
+def _road_distance(road, lat: float, lon: float) -> float:
+    """Where on the road (m) a position lies: the nearest point of its route."""
+    s = np.arange(0.0, road.length_m, 0.05)
+    points = np.array([road.route.position(x) for x in s])
+    return float(s[np.argmin(np.hypot(points[:, 0] - lat, (points[:, 1] - lon)
+                                      * np.cos(np.radians(lat))))])
+
+
+def _gaps(drive, messages: list[dict], lost: set[int]) -> list[tuple[float, float]]:
+    """The stretches of road (m, front wheel) with no reading because a message was lost,
+    widened by the wheelbase behind (the rear axle crosses them later)."""
+    truth = drive.truth
+    out = []
+    for i, m in enumerate(messages):
+        if m["messageId"] not in lost:
+            continue
+        before = max(r["time"] for r in messages[i - 1]["payload"]) / 1e9
+        after = min(r["time"] for r in messages[i + 1]["payload"]) / 1e9
+        s0, s1 = np.interp([before, after], truth.t_s, truth.front_distance_m) + truth.start_m
+        out.append((float(s0) - truth.wheelbase_m, float(s1)))
+    return out
+
+
+def test_lost_messages_leave_gaps_without_anomalies(stack, drive, uploaded):
+    kind, _settings, client = stack
+    phone = PushingPhone(client, "loses messages")
+    phone.push_url()
+    messages = sensorlogger_push_messages(drive.recording, session_id=f"lossy-{kind}")
+    sent, lost = unreliable_delivery(messages, np.random.default_rng(0))
+    assert len(lost) == round(0.05 * len(messages))
+    answers = phone.push_all(sent)
+    done = phone.wait(answers[0]["trip_id"])
+    assert done["status"] == "done", done["error"]
+    assert any(f"{len(lost)} messages between those never arrived" in n for n in done["notes"])
+    assert done["diagnostics"]["parts"] > 1  # cut at the gaps
+    assert done["samples"] < drive.recording.accelerometer.t.size
+    assert done["anomalies"]
+    gaps = _gaps(drive, messages, lost)
+    for a in done["anomalies"]:
+        at = _road_distance(drive.truth.road, a["lat"], a["lon"])
+        assert not any(s0 <= at <= s1 for s0, s1 in gaps), (a, at, gaps)
+    _match(done["anomalies"], uploaded["anomalies"], position_m=NEAR_POSITION_M,
+           height_m=NEAR_HEIGHT_M)
+
+
+def test_an_api_restart_between_messages_loses_nothing(stack, drive, uploaded):
+    """Half the messages to one API process, which stops; the rest, with repeats of the
+    first half, to a new one (on the production stack: any number of API processes behind
+    one URL, the store being the database)."""
+    kind, settings, client = stack
+    phone = PushingPhone(client, "api restarted")
+    phone.push_url()
+    messages = sensorlogger_push_messages(drive.recording, session_id=f"restart-{kind}")
+    half = len(messages) // 2
+    phone.push_all(messages[:half])
+    if kind == "production":
+        with TestClient(create_app(settings)) as other:
+            answers = phone.push_all(messages[half:] + messages[:5], client=other)
+    else:  # one SQLite file, one embedded worker at a time: the same app again
+        answers = phone.push_all(messages[half:] + messages[:5])
+    assert [a["outcome"] for a in answers[-5:]] == ["repeat"] * 5
+    done = phone.wait(answers[0]["trip_id"])
+    assert done["status"] == "done", done["error"]
+    assert done["samples"] == drive.recording.accelerometer.t.size
+    _match(done["anomalies"], uploaded["anomalies"], position_m=SAME_POSITION_M,
+           height_m=SAME_HEIGHT_M)
+
+
+# -- the push URL, the messages' checks and the session's rules (embedded) ----------------
+
+@pytest.fixture(scope="module")
+def embedded(embedded_settings):
+    with TestClient(create_app(embedded_settings)) as client:
+        yield client
+
+
+def test_the_push_url_is_a_hashed_secret_that_can_be_revoked(embedded, drive):
+    phone = PushingPhone(embedded, "secret")
+    r = embedded.post("/v1/devices/me/push-url", headers=phone.headers)
+    assert r.status_code == 201, r.text
+    url, path = r.json()["url"], r.json()["path"]
+    assert url == "http://testserver" + path
+    assert path.startswith("/v1/push/sensorlogger/")
+    secret = path.rsplit("/", 1)[1]
+    assert len(secret) >= 43
+    with embedded.app.state.runtime.session_factory() as s:
+        rows = list(s.scalars(select(PushSecret).where(PushSecret.device_id == phone.device_id)))
+    assert [row.secret_hash for row in rows] == [hashlib.sha256(secret.encode()).hexdigest()]
+    phone.push_path = path
+    first = sensorlogger_push_messages(drive.recording, session_id="secret")[0]
+    assert phone.push(first).status_code == 200
+    assert embedded.post("/v1/devices/me/push-url").status_code == 401
+
+    newer = phone.push_url()  # a new URL: the one before stops working
+    phone.push_path = path
+    gone = phone.push(first)
+    assert gone.status_code == 404
+    assert "not valid" in gone.json()["detail"]
+    phone.push_path = newer
+    assert phone.push(first).json()["outcome"] == "repeat"
+    assert embedded.delete("/v1/devices/me/push-url", headers=phone.headers).status_code == 204
+    assert phone.push(first).status_code == 404
+    phone.push_url()
+    assert embedded.delete("/v1/devices/me", headers=phone.headers).status_code == 204
+    assert phone.push(first).status_code == 404  # a revoked device's URL stops too
+
+
+def test_messages_that_are_not_the_apps_are_refused_with_a_sentence(embedded):
+    phone = PushingPhone(embedded, "bad messages")
+    path = phone.push_url()
+    good = {"messageId": 0, "sessionId": "s", "deviceId": "d", "payload": [
+        {"name": "accelerometer", "time": 1_767_225_600_000_000_000,
+         "values": {"x": 0.1, "y": 0.2, "z": 9.8}}]}
+    reading = good["payload"][0]
+    cases = {
+        b"not json": ("body", "not valid JSON"),
+        b"[1, 2]": ("body", "not a JSON object"),
+        json.dumps({**good, "messageId": -1}).encode(): ("messageId", "whole number"),
+        json.dumps({**good, "sessionId": ""}).encode(): ("sessionId", "sessionId"),
+        json.dumps({k: v for k, v in good.items() if k != "payload"}).encode():
+            ("payload", "missing"),
+        json.dumps({**good, "payload": {"x": 1}}).encode(): ("payload", "not a list"),
+        json.dumps({**good, "payload": [{**reading, "values": {"x": 1, "y": 2}}]}).encode():
+            ("payload[0].z", "no number for 'z'"),
+        json.dumps({**good, "payload": [{**reading, "time": "yesterday"}]}).encode():
+            ("payload[0].time", "epoch nanoseconds"),
+        json.dumps({**good, "payload": [{**reading, "values": {"x": "a", "y": 0, "z": 0}}]}
+                   ).encode(): ("payload[0].x", "not a number"),
+    }
+    for body, (field, words) in cases.items():
+        r = embedded.post(path, content=body, headers={"Content-Type": "application/json"})
+        assert r.status_code == 422, (body, r.text)
+        assert (r.json()["field"], words in r.json()["detail"]) == (field, True), r.json()
+    limit = embedded.app.state.runtime.settings.push_max_message_bytes
+    big = embedded.post(path, content=b" " * (limit + 1))
+    assert big.status_code == 413
+    assert "PUSH_MAX_MESSAGE_BYTES" in big.json()["detail"]
+    bomb = embedded.post(path, content=gzip.compress(b" " * (limit + 1)),
+                         headers={"Content-Encoding": "gzip"})
+    assert bomb.status_code == 413
+    assert embedded.post(path, content=gzip.compress(json.dumps(good).encode()),
+                         headers={"Content-Encoding": "gzip"}).json()["outcome"] == "stored"
+    # the app's test push, and readings of sensors pavetrace does not use, make no trip
+    other = {**good, "sessionId": "other", "payload": [
+        {"name": "battery", "time": 1, "values": {"batteryLevel": 0.5}}]}
+    for body in ({**good, "sessionId": "test", "payload": []}, other):
+        r = embedded.post(path, json=body)
+        assert r.json() == {"outcome": "empty", "trip_id": None, "message_id": 0}
+    assert _rows(embedded, PushSession, device_id=phone.device_id) == 1
+
+
+def test_a_session_after_its_trip_and_one_longer_than_the_longest_trip(embedded, drive):
+    phone = PushingPhone(embedded, "session rules")
+    phone.push_url()
+    messages = sensorlogger_push_messages(drive.recording, session_id="comes back",
+                                          nested=False, platform="ios")  # fields beside name
+    first = phone.push_all(messages[:-1])
+    trip_id = first[0]["trip_id"]
+    done = phone.wait(trip_id)
+    assert done["status"] == "done", done["error"]
+    assert done["anomalies"]
+    # a repeat of a message of the closed trip is late: not used, no new trip
+    late = phone.push(messages[3]).json()
+    assert (late["outcome"], late["trip_id"]) == ("late", trip_id)
+    # the session comes back (its next message, later): it goes on as a new trip
+    back = phone.push(messages[-1]).json()
+    assert back["outcome"] == "stored"
+    assert back["trip_id"] != trip_id
+    assert phone.trip(back["trip_id"]).json()["status"] == "recording"
+
+    # readings four hours and a second apart: the session is closed and goes on as another
+    t0 = 1_767_225_600_000_000_000
+    far = [{"messageId": i, "sessionId": "too long", "payload": [
+        {"name": "accelerometer", "time": t0 + i * (4 * 3600 + 1) * 10**9,
+         "values": {"x": 0.0, "y": 0.0, "z": 9.8}}]} for i in range(2)]
+    a, b = phone.push_all(far)
+    assert a["trip_id"] != b["trip_id"]
+    failed = phone.wait(a["trip_id"], timeout=60)
+    assert failed["status"] == "failed"  # one reading: the sentence says what is missing
+    assert any("longer than the longest trip" in n for n in failed["notes"])
+    assert failed["error"]
+
+
+# -- pavetrace serve killed between messages ------------------------------------------------
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _serve(database_url: str, port: int, log_path: Path) -> subprocess.Popen:
+    env = {**os.environ, "PAVETRACE_DATABASE_URL": database_url,
+           "PAVETRACE_PUSH_QUIET_S": str(TEST_PUSH_QUIET_S), "PAVETRACE_SWEEP_INTERVAL_S": "1",
+           "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env.pop("PAVETRACE_BROKER_URL", None)
+    with open(log_path, "a") as log:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port",
+             str(port)], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
+            start_new_session=True)
+
+    def up() -> bool:
+        if proc.poll() is not None:
+            raise AssertionError(f"pavetrace serve exited: {log_path.read_text()[-2000:]}")
+        try:
+            return httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200
+        except httpx.HTTPError:
+            return False
+
+    wait_until(up, 60, "pavetrace serve to answer", interval=0.2)
+    return proc
+
+
+def test_pavetrace_serve_killed_between_messages_loses_nothing(tmp_path, drive):
+    url = f"sqlite:///{tmp_path / 'pavetrace.sqlite3'}"
+    port = _free_port()
+    log_path = tmp_path / "serve.log"
+    messages = sensorlogger_push_messages(drive.recording, session_id="killed serve")
+    half = len(messages) // 2
+    proc = _serve(url, port, log_path)
+    try:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=60) as http:
+            phone = PushingPhone(http, "serve killed")
+            phone.push_url()
+            phone.push_all(messages[:half])
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+            proc = _serve(url, port, log_path)
+            answers = phone.push_all(messages[half:] + messages[half - 3:half])
+            assert [a["outcome"] for a in answers[-3:]] == ["repeat"] * 3
+            done = phone.wait(answers[0]["trip_id"])
+            trips = http.get("/v1/trips", headers=phone.headers).json()["trips"]
+        assert done["status"] == "done", done["error"]
+        assert done["samples"] == drive.recording.accelerometer.t.size
+        assert [t["trip_id"] for t in trips] == [answers[0]["trip_id"]]
+        assert len(done["anomalies"]) >= 3
+        log = log_path.read_text()
+        secret = phone.push_path.rsplit("/", 1)[1]
+        assert "/v1/push/sensorlogger/{secret}" in log  # the access log's lines, hidden
+        assert secret not in log
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            proc.wait(30)
