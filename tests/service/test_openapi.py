@@ -221,6 +221,27 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
     call("DELETE", "/v1/devices/me", headers=rotated)
     call("DELETE", "/v1/devices/me", headers=rotated)
 
+    # Sensor Logger's push: a URL (201, 401), its messages (200 stored and repeated, 404,
+    # 413, 415, 422), revoked (204, 401)
+    pusher = Phone(client, "openapi pusher")
+    call("POST", "/v1/devices/me/push-url")
+    push_path = call("POST", "/v1/devices/me/push-url", headers=pusher.headers).json()["path"]
+    message = {"messageId": 0, "sessionId": "openapi", "deviceId": "openapi", "payload": [
+        {"name": "accelerometer", "time": 1_767_225_600_000_000_000,
+         "values": {"x": 0.0, "y": 0.0, "z": 9.8}}]}
+    assert call("POST", push_path, json=message).status_code == 200
+    call("POST", push_path, json=message)
+    call("POST", push_path, content=b'{"messageId": ', headers={"Content-Type": "application/json"})
+    call("POST", push_path + "x", json=message)
+    call("POST", "/v1/push/sensorlogger/" + "s" * 201, json=message)
+    push_limit = client.app.state.runtime.settings.push_max_message_bytes
+    call("POST", push_path, content=gzip.compress(b" " * (push_limit + 1)),
+         headers={"Content-Encoding": "gzip"})
+    call("POST", push_path, json=message, headers={"Content-Encoding": "br"})
+    call("DELETE", "/v1/devices/me/push-url")
+    assert call("DELETE", "/v1/devices/me/push-url", headers=pusher.headers).status_code == 204
+    assert call("POST", push_path, json=message).status_code == 404
+
     # rate limits: the registration and the upload beyond them (429 with Retry-After)
     path = tmp_path_factory.mktemp("openapi-limited") / "limited.sqlite3"
     limited = Settings(database_url=f"sqlite:///{path}", registration_rate_limit="1/hour",
