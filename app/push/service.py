@@ -124,6 +124,8 @@ def _text_id(body: dict, name: str, *, required: bool) -> str | None:
                            f"{name} with every message of a recording.", field=name)
     if len(value) > MAX_ID_CHARS:
         raise InvalidInput(f"{name} is longer than {MAX_ID_CHARS} characters.", field=name)
+    if not value.isprintable():
+        raise InvalidInput(f"{name} holds control characters.", field=name)
     return value
 
 

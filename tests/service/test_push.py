@@ -24,6 +24,8 @@ import httpx
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from sqlalchemy import func, select
 
 from app.anomalies.geo import distance_m
@@ -286,6 +288,33 @@ def test_messages_that_are_not_the_apps_are_refused_with_a_sentence(embedded):
         r = embedded.post(path, json=body)
         assert r.json() == {"outcome": "empty", "trip_id": None, "message_id": 0}
     assert _rows(embedded, PushSession, device_id=phone.device_id) == 1
+
+
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers(-2**70, 2**70) | st.floats() | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner,
+                                                                 max_size=4), max_leaves=12)
+_READING = st.fixed_dictionaries({"name": st.sampled_from(
+    ["accelerometer", "location", "gravity", "Gyroscope", "camera", ""]) | _JSON,
+    "time": st.integers(0, 2**64) | st.floats() | _JSON}, optional={
+    "values": st.dictionaries(st.sampled_from(["x", "y", "z", "latitude", "speed"]), _JSON),
+    "x": _JSON, "accuracy": _JSON})
+_MESSAGE = st.fixed_dictionaries({}, optional={
+    "messageId": st.integers(-5, 2**64) | _JSON, "sessionId": st.text(max_size=120) | _JSON,
+    "deviceId": st.text(max_size=120) | _JSON, "payload": st.lists(_READING, max_size=4) | _JSON})
+
+
+@settings(max_examples=150, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(body=_MESSAGE | _JSON)
+def test_no_message_is_answered_500(embedded, body):
+    path = getattr(embedded, "push_path", None)
+    if path is None:
+        embedded.push_path = path = PushingPhone(embedded, "fuzzed").push_url()
+    r = embedded.post(path, content=json.dumps(body).encode(),
+                      headers={"Content-Type": "application/json"})
+    assert r.status_code in (200, 422), r.text
+    assert r.json()["detail" if r.status_code == 422 else "outcome"]
 
 
 def test_a_session_after_its_trip_and_one_longer_than_the_longest_trip(embedded, drive):
