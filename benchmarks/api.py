@@ -15,6 +15,14 @@ database, and measures
    clients (on PostgreSQL with no worker running, so that only the API is measured;
    on SQLite the embedded worker keeps processing in the same process, as it would).
 
+With ``--push`` it measures Sensor Logger's HTTP Push instead (``app/push/``), on one API
+process: ``--phones`` simulated phones (100) each pushing a drive of ``--push-seconds``
+(30) as the app does, one message a second of 100 Hz readings (accelerometer, gravity,
+total acceleration and gyroscope at 100 Hz, location at 1 Hz), all at once and as fast as
+the service answers, which gives the messages accepted per second and their latency; then
+the time from each session's last message to its trip being done (``--push-quiet``, 10 s,
+is the quiet period the server runs with, included in that time; one worker).
+
 PostgreSQL and Redis are found at ``PAVETRACE_TEST_POSTGRES_URL`` and
 ``PAVETRACE_TEST_REDIS_URL`` (default: the machine's own, on 5432 and 6379; the
 benchmark creates and drops databases there, unlike the test suite, which starts
@@ -49,7 +57,16 @@ from app.run import migrate  # noqa: E402
 PG_ADMIN_URL = os.environ.get(
     "PAVETRACE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@localhost:5432/postgres")
 REDIS_URL = os.environ.get("PAVETRACE_TEST_REDIS_URL", "redis://localhost:6379/12")
-PORT = 8765
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+#: The servers' port: PAVETRACE_BENCH_PORT, else a free one (another server may hold 8765).
+PORT = int(os.environ.get("PAVETRACE_BENCH_PORT", "0")) or _free_port()
 CENTRE = (45.07, 7.68)  # lat, lon of the synthetic anomalies' region
 M_PER_DEG = 111_195.0
 
@@ -86,6 +103,8 @@ class Server:
              str(workers)], cwd=ROOT, env=env, stdout=self.log, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                break
             try:
                 if httpx.get(f"http://127.0.0.1:{PORT}/healthz", timeout=1).status_code == 200:
                     return
@@ -177,6 +196,138 @@ def upload_rate(base: str, template: str, clients: int, per_client: int) -> floa
     if errors:
         raise RuntimeError(f"{len(errors)} uploads failed: {sorted(set(errors))}")
     return clients * per_client / elapsed
+
+
+def push_drive(seconds: float):
+    """A simulated drive of about ``seconds`` as the app's push messages (Android: its
+    accelerometer, gravity, total acceleration and gyroscope at 100 Hz, location at 1 Hz),
+    each serialized with a placeholder for the session id."""
+    from app.simulator.halfcar import random_car
+    from app.simulator.phone import GyroscopeModel
+    from app.simulator.push import sensorlogger_push_messages
+    from app.simulator.road import make_road
+    from app.simulator.trip import simulate_trip
+
+    length = max(200.0, 8.0 * seconds)  # 8 m/s, with room for three features
+    road = make_road(5, length_m=length, n_bumps=2, n_potholes=1, margin_m=length / 5)
+    sim = simulate_trip(road, random_car(np.random.default_rng(5)), seed=5,
+                        cruise_speed_mps=8.0, gyroscope=GyroscopeModel(rate_hz=100.0))
+    messages = sensorlogger_push_messages(sim.recording, session_id="@@SESSION@@")
+    return sim.recording, [json.dumps(m) for m in messages]
+
+
+def push_phones(base: str, templates: list[str], phones: int) -> dict:
+    """``phones`` phones push their sessions at once, each as fast as it is answered (as a
+    phone whose batches queued up behind a tunnel would); then each session's time from its
+    last message to its trip being done."""
+    import asyncio
+
+    async def run() -> dict:
+        limits = httpx.Limits(max_connections=phones, max_keepalive_connections=phones)
+        async with httpx.AsyncClient(base_url=base, timeout=120, limits=limits) as c:
+            paths, heads = [], []
+            for k in range(phones):
+                r = await c.post("/v1/devices", json={"label": f"pusher {k}"})
+                head = {"Authorization": f"Bearer {r.json()['token']}"}
+                r = await c.post("/v1/devices/me/push-url", headers=head)
+                paths.append(r.json()["path"])
+                heads.append(head)
+            latencies: list[float] = []
+            last: dict[int, tuple[float, str]] = {}
+
+            async def phone(k: int) -> None:
+                trip = ""
+                for text in templates:
+                    body = text.replace("@@SESSION@@", f"bench-{k}").encode()
+                    t0 = time.perf_counter()
+                    r = await c.post(paths[k], content=body,
+                                     headers={"Content-Type": "application/json"})
+                    latencies.append(time.perf_counter() - t0)
+                    if r.status_code != 200:
+                        raise RuntimeError(f"push: {r.status_code} {r.text[:200]}")
+                    trip = r.json()["trip_id"]
+                last[k] = (time.perf_counter(), trip)
+
+            t0 = time.perf_counter()
+            await asyncio.gather(*(phone(k) for k in range(phones)))
+            elapsed = time.perf_counter() - t0
+            done: dict[int, float] = {}
+            deadline = time.perf_counter() + 1800
+            while len(done) < phones and time.perf_counter() < deadline:
+                for k in range(phones):
+                    if k in done:
+                        continue
+                    r = await c.get(f"/v1/trips/{last[k][1]}", headers=heads[k])
+                    status = r.json()["status"]
+                    if status in ("done", "failed"):
+                        if status != "done":
+                            raise RuntimeError(f"a pushed trip failed: {r.json()['error']}")
+                        done[k] = time.perf_counter() - last[k][0]
+                await asyncio.sleep(0.5)
+        ms = np.array(latencies) * 1000
+        to_done = np.array(list(done.values()))
+        return {"messages": len(latencies), "rate": len(latencies) / elapsed,
+                "latency_ms": (float(np.median(ms)), float(np.percentile(ms, 95))),
+                "to_done_s": (float(np.min(to_done)), float(np.median(to_done)),
+                              float(np.max(to_done)))}
+
+    return asyncio.run(run())
+
+
+def run_push(kind: str, args, templates: list[str], tmp: Path, logs: Path) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "PAVETRACE_REGISTRATION_RATE_LIMIT": "",
+           "PAVETRACE_UPLOAD_RATE_LIMIT": "", "PAVETRACE_PUSH_QUIET_S": str(args.push_quiet)}
+    if kind == "sqlite":
+        url = f"sqlite:///{tmp / 'push.sqlite3'}"
+        env.update(PAVETRACE_DATABASE_URL=url)
+        env.pop("PAVETRACE_BROKER_URL", None)
+    else:
+        import redis
+
+        redis.Redis.from_url(REDIS_URL).flushdb()
+        url = fresh_postgres("pavetrace_bench_push")
+        env.update(PAVETRACE_DATABASE_URL=url, PAVETRACE_BROKER_URL=REDIS_URL)
+    migrate(url=url)
+    server = Server(env, 1, logs / f"{kind}-push-server.log")
+    try:
+        worker = Worker(env, logs / f"{kind}-push-worker.log") if kind == "postgres" else None
+        try:
+            push_phones(f"http://127.0.0.1:{PORT}", templates, 2)  # warm up
+            out = push_phones(f"http://127.0.0.1:{PORT}", templates, args.phones)
+        finally:
+            if worker:
+                worker.stop()
+    finally:
+        server.stop()
+        if kind == "postgres":
+            drop_postgres("pavetrace_bench_push")
+    return {"backend": kind, **out}
+
+
+def push_main(args) -> None:
+    rec, templates = push_drive(args.push_seconds)
+    logs = Path(tempfile.gettempdir()) / "pavetrace-bench"
+    logs.mkdir(exist_ok=True)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for kind in (["sqlite", "postgres"] if args.backend == "both" else [args.backend]):
+            print(f"pushing on {kind} (logs in {logs}) ...", file=sys.stderr, flush=True)
+            rows.append(run_push(kind, args, templates, Path(tmp), logs))
+            print(rows[-1], file=sys.stderr, flush=True)
+    size = np.mean([len(t) for t in templates])
+    print(f"\nMachine: {machine()}")
+    print(f"{args.phones} phones at once, each a {rec.duration_s:.0f} s drive in {len(templates)} "
+          f"messages (1 s of 100 Hz readings, {size / 1e3:.0f} kB of JSON each); one API "
+          f"process; quiet period {args.push_quiet:g} s, sweep every 5 s, one worker\n")
+    names = {"sqlite": "SQLite, embedded worker", "postgres": "PostgreSQL+PostGIS, Redis"}
+    print("| backend | messages | accepted/s | latency median / p95 | last message to done: "
+          "min / median / max |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        lat, done = r["latency_ms"], r["to_done_s"]
+        print(f"| {names[r['backend']]} | {r['messages']} | {r['rate']:.0f} "
+              f"| {lat[0]:.0f} ms / {lat[1]:.0f} ms "
+              f"| {done[0]:.1f} s / {done[1]:.1f} s / {done[2]:.1f} s |")
 
 
 def insert_anomalies(url: str, n: int, seed: int = 1) -> None:
@@ -398,9 +549,19 @@ def main() -> None:
     p.add_argument("--queries", type=int, default=200)
     p.add_argument("--merge-radius", action="store_true",
                    help="only the measurement behind the merge radius (no server)")
+    p.add_argument("--push", action="store_true",
+                   help="only Sensor Logger's HTTP Push: messages per second, time to done")
+    p.add_argument("--phones", type=int, default=100)
+    p.add_argument("--push-seconds", type=float, default=30.0,
+                   help="each phone's drive (s): as many 1 s messages")
+    p.add_argument("--push-quiet", type=float, default=10.0,
+                   help="PAVETRACE_PUSH_QUIET_S of the server (s)")
     args = p.parse_args()
     if args.merge_radius:
         merge_radius_study()
+        return
+    if args.push:
+        push_main(args)
         return
     rec, body = one_minute_trip()
     template = json.dumps(body)

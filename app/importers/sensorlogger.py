@@ -578,12 +578,67 @@ def _number(value, *, where: str, sensor: str, name: str, optional: bool) -> flo
     return out
 
 
+class _NotPlain(Exception):
+    """A payload the fast path does not take as it is: the checked path reads it."""
+
+
+def _plain_readings(payload: list) -> PushColumns:
+    """The fast path of :func:`push_readings`: a payload of numbers as the app sends them
+    (times integers, every field there and finite), read without a check per value; anything
+    else raises :class:`_NotPlain`."""
+    columns: PushColumns = {}
+    try:
+        for reading in payload:
+            key = reading["name"].lower()
+            sensor = PUSH_SENSORS.get(key)
+            if sensor is None:
+                continue
+            time_ns = reading["time"]
+            if type(time_ns) is not int:
+                raise _NotPlain
+            values = reading.get("values", reading)
+            column = columns.get(key)
+            if column is None:
+                column = columns[key] = {"time": [], **{f: [] for f in sensor[1]}}
+            column["time"].append(time_ns)
+            for f in sensor[1]:
+                column[f].append(values[f])
+        for column in columns.values():
+            times = np.asarray(column["time"], dtype=np.int64)
+            if times.min() < _MIN_TIME_NS:
+                raise _NotPlain
+            for f, v in column.items():
+                if f != "time":
+                    array = np.asarray(v)
+                    if array.dtype.kind not in "fi" or not np.isfinite(array).all():
+                        raise _NotPlain
+    except (_NotPlain, TypeError, KeyError, AttributeError, ValueError, OverflowError):
+        raise _NotPlain from None
+    return columns
+
+
 def push_readings(payload) -> tuple[PushColumns, int]:
     """The readings of one push message's ``payload`` that pavetrace uses, as columns by
     sensor (``{"accelerometer": {"time": [ns...], "x": [...], ...}}``, times as the app
     gave them, in its order), and the message's samples (its most numerous motion sensor).
     Readings of other sensors are left out. Raises :class:`UploadError` (422) naming the
     reading that is wrong."""
+    if isinstance(payload, list):
+        try:
+            columns = _plain_readings(payload)
+        except _NotPlain:
+            pass
+        else:
+            return columns, _samples(columns)
+    return _checked_readings(payload)
+
+
+def _samples(columns: PushColumns) -> int:
+    return max((len(columns[k]["time"]) for k in _SAMPLE_SENSORS if k in columns), default=0)
+
+
+def _checked_readings(payload) -> tuple[PushColumns, int]:
+    """:func:`push_readings` reading by reading, with a sentence for the first wrong one."""
     if not isinstance(payload, list):
         raise UploadError("payload is not a list of readings.", field="payload")
     columns: PushColumns = {}
@@ -622,8 +677,7 @@ def push_readings(payload) -> tuple[PushColumns, int]:
         column["time"].append(time_ns)
         for f, v in fields:
             column[f].append(v)
-    samples = max((len(columns[k]["time"]) for k in _SAMPLE_SENSORS if k in columns), default=0)
-    return columns, samples
+    return columns, _samples(columns)
 
 
 def push_span(columns: PushColumns) -> tuple[int, int] | None:

@@ -7,12 +7,16 @@ from datetime import datetime
 from sqlalchemy import case, delete, or_, select, update
 from sqlalchemy.orm import Session
 
+from app.devices.models import Device
 from app.push.models import PushMessage, PushSecret, PushSession, SessionStatus
 
 
-def live_secret(session: Session, secret_hash: str) -> PushSecret | None:
-    return session.scalar(select(PushSecret).where(PushSecret.secret_hash == secret_hash,
-                                                   PushSecret.revoked_at.is_(None)))
+def device_of_secret(session: Session, secret_hash: str) -> Device | None:
+    """The device whose live secret has this hash, if the device is not revoked (one query)."""
+    return session.scalar(
+        select(Device).join(PushSecret, PushSecret.device_id == Device.id)
+        .where(PushSecret.secret_hash == secret_hash, PushSecret.revoked_at.is_(None),
+               Device.revoked_at.is_(None)))
 
 
 def revoke_secrets(session: Session, device_id: str, now: datetime) -> int:

@@ -90,11 +90,7 @@ def device_for_secret(*, session: Session, secret: str) -> Device | None:
     """The device whose live push URL holds ``secret`` (None for a revoked device)."""
     if len(secret) > 200:
         return None
-    row = repository.live_secret(session, hash_token(secret))
-    if row is None:
-        return None
-    device = session.get(Device, row.device_id)
-    return device if device is not None and device.revoked_at is None else None
+    return repository.device_of_secret(session, hash_token(secret))
 
 
 # -- one message ------------------------------------------------------------------------------
