@@ -233,6 +233,7 @@ def push_phones(base: str, templates: list[str], phones: int) -> dict:
                 paths.append(r.json()["path"])
                 heads.append(head)
             latencies: list[float] = []
+            resent: list[int] = []
             last: dict[int, tuple[float, str]] = {}
 
             async def phone(k: int) -> None:
@@ -240,8 +241,15 @@ def push_phones(base: str, templates: list[str], phones: int) -> dict:
                 for text in templates:
                     body = text.replace("@@SESSION@@", f"bench-{k}").encode()
                     t0 = time.perf_counter()
-                    r = await c.post(paths[k], content=body,
-                                     headers={"Content-Type": "application/json"})
+                    for attempt in range(3):  # a connection the server closed: sent again
+                        try:
+                            r = await c.post(paths[k], content=body,
+                                             headers={"Content-Type": "application/json"})
+                            break
+                        except httpx.TransportError:
+                            if attempt == 2:
+                                raise
+                            resent.append(k)
                     latencies.append(time.perf_counter() - t0)
                     if r.status_code != 200:
                         raise RuntimeError(f"push: {r.status_code} {r.text[:200]}")
@@ -266,7 +274,8 @@ def push_phones(base: str, templates: list[str], phones: int) -> dict:
                 await asyncio.sleep(0.5)
         ms = np.array(latencies) * 1000
         to_done = np.array(list(done.values()))
-        return {"messages": len(latencies), "rate": len(latencies) / elapsed,
+        return {"messages": len(latencies), "resent": len(resent),
+                "rate": len(latencies) / elapsed,
                 "latency_ms": (float(np.median(ms)), float(np.percentile(ms, 95))),
                 "to_done_s": (float(np.min(to_done)), float(np.median(to_done)),
                               float(np.max(to_done)))}
@@ -320,12 +329,12 @@ def push_main(args) -> None:
           f"messages (1 s of 100 Hz readings, {size / 1e3:.0f} kB of JSON each); one API "
           f"process; quiet period {args.push_quiet:g} s, sweep every 5 s, one worker\n")
     names = {"sqlite": "SQLite, embedded worker", "postgres": "PostgreSQL+PostGIS, Redis"}
-    print("| backend | messages | accepted/s | latency median / p95 | last message to done: "
-          "min / median / max |")
+    print("| backend | messages (sent again) | accepted/s | latency median / p95 "
+          "| last message to done: min / median / max |")
     print("|---|---|---|---|---|")
     for r in rows:
         lat, done = r["latency_ms"], r["to_done_s"]
-        print(f"| {names[r['backend']]} | {r['messages']} | {r['rate']:.0f} "
+        print(f"| {names[r['backend']]} | {r['messages']} ({r['resent']}) | {r['rate']:.0f} "
               f"| {lat[0]:.0f} ms / {lat[1]:.0f} ms "
               f"| {done[0]:.1f} s / {done[1]:.1f} s / {done[2]:.1f} s |")
 

@@ -11,9 +11,16 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Request, Response
 from fastapi.concurrency import run_in_threadpool
+from starlette.requests import ClientDisconnect
 
 from app.core.deps import RuntimeDep, SessionDep, SettingsDep
-from app.core.errors import UNAUTHORIZED, NotFound, PayloadTooLarge, error_response
+from app.core.errors import (
+    UNAUTHORIZED,
+    InvalidInput,
+    NotFound,
+    PayloadTooLarge,
+    error_response,
+)
 from app.devices.deps import CurrentDevice
 from app.push import service
 from app.push.schemas import PushAccepted, PushUrl
@@ -39,8 +46,10 @@ class _HideSecrets(logging.Filter):
         return True
 
 
-#: The loggers that write request paths: uvicorn's access log, and the agency request log.
-PATH_LOGGERS = ("uvicorn.access", "uvicorn.error", "pavetrace.agency_requests")
+#: The loggers that write request paths: uvicorn's, the agency request log, and the log of
+#: unhandled errors (``app.core.errors``).
+PATH_LOGGERS = ("uvicorn.access", "uvicorn.error", "pavetrace.agency_requests",
+                "app.core.errors")
 
 
 def hide_push_secrets() -> None:
@@ -117,10 +126,14 @@ async def push_message(request: Request, session: SessionDep, runtime: RuntimeDe
         raise PayloadTooLarge(f"The message is larger than the limit of {limit} bytes "
                               "(PAVETRACE_PUSH_MAX_MESSAGE_BYTES).")
     body = bytearray()
-    async for chunk in request.stream():
-        body += chunk
-        if len(body) > limit:
-            raise PayloadTooLarge(f"The message is larger than the limit of {limit} bytes "
-                                  "(PAVETRACE_PUSH_MAX_MESSAGE_BYTES).")
+    try:
+        async for chunk in request.stream():
+            body += chunk
+            if len(body) > limit:
+                raise PayloadTooLarge(f"The message is larger than the limit of {limit} "
+                                      "bytes (PAVETRACE_PUSH_MAX_MESSAGE_BYTES).")
+    except ClientDisconnect:  # nobody reads the answer; nothing was stored
+        raise InvalidInput("The message ended before its body did (the phone went away); "
+                           "nothing was stored.", field="body") from None
     return await run_in_threadpool(_receive, session, secret, bytes(body),
                                    request.headers.get("content-encoding"), settings)

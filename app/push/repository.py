@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import case, delete, or_, select, update
+from sqlalchemy import case, delete, func, or_, select, update
 from sqlalchemy.orm import Session
 
+from app.core.db import utcnow
 from app.devices.models import Device
 from app.push.models import PushMessage, PushSecret, PushSession, SessionStatus
 
@@ -27,6 +28,15 @@ def revoke_secrets(session: Session, device_id: str, now: datetime) -> int:
         .values(revoked_at=now).execution_options(synchronize_session=False)).rowcount
 
 
+def now(session: Session):
+    """The time a message is received: the database's clock on PostgreSQL, computed by the
+    statement that stores it (``clock_timestamp()``, no round trip of its own), this
+    process's on SQLite (``app.core.db.database_now``)."""
+    if session.get_bind().dialect.name == "postgresql":
+        return func.clock_timestamp()
+    return utcnow()
+
+
 def message_exists(session: Session, device_id: str, session_key: str,
                    message_id: int) -> str | None:
     """The push session a stored message belongs to, or None."""
@@ -41,6 +51,17 @@ def latest_part(session: Session, device_id: str, session_key: str) -> PushSessi
                                   PushSession.session_key == session_key)
         .order_by(PushSession.part.desc()).limit(1)
         .execution_options(populate_existing=True))
+
+
+def earlier_part_holding(session: Session, device_id: str, session_key: str, part: int,
+                         message_id: int) -> str | None:
+    """The trip of the latest part before ``part`` whose messageIds reach ``message_id``."""
+    return session.scalar(
+        select(PushSession.trip_id).where(PushSession.device_id == device_id,
+                                          PushSession.session_key == session_key,
+                                          PushSession.part < part,
+                                          PushSession.max_message_id >= message_id)
+        .order_by(PushSession.part.desc()).limit(1))
 
 
 def count_repeat(session: Session, push_session_id: str) -> None:

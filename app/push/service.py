@@ -197,15 +197,21 @@ def _too_long(first_ns: int, last_ns: int) -> bool:
     return (last_ns - first_ns) / 1e9 > MAX_DURATION_S
 
 
-def _place(session: Session, device: Device, msg: Incoming, now) -> PushAccepted | None:
+def _place(session: Session, device: Device, msg: Incoming) -> PushAccepted | None:
     """One attempt at storing the message in its session's open part (made when need be);
-    None when another transaction got in the way (the caller tries again)."""
+    None when another transaction got in the way (the caller tries again). A message
+    stored before raises IntegrityError (its key), with nothing of this attempt kept."""
     accepted = PushAccepted(outcome="stored", trip_id=None, message_id=msg.message_id)
     latest = repository.latest_part(session, device.id, msg.session_key)
     if latest is not None and latest.status != SessionStatus.recording \
             and msg.message_id <= latest.max_message_id:
         # a message of a part already closed (or being closed): too late to be used
         return accepted.model_copy(update={"outcome": "late", "trip_id": latest.trip_id})
+    if latest is not None and latest.part > 0:
+        before = repository.earlier_part_holding(session, device.id, msg.session_key,
+                                                 latest.part, msg.message_id)
+        if before is not None:  # it belonged to an earlier part, closed since
+            return accepted.model_copy(update={"outcome": "late", "trip_id": before})
     if latest is not None and latest.status == SessionStatus.recording:
         if _too_long(min(latest.first_time_ns, msg.first_ns),
                      max(latest.last_time_ns, msg.last_ns)):
@@ -213,6 +219,7 @@ def _place(session: Session, device: Device, msg: Incoming, now) -> PushAccepted
             log.info("push session part %s reached the longest trip (%g s): closed, the "
                      "session goes on as part %d", latest.id, MAX_DURATION_S, latest.part + 1)
         else:
+            now = repository.now(session)
             with session.begin_nested():
                 span = repository.extend(session, latest.id, now=now, first_ns=msg.first_ns,
                                          last_ns=msg.last_ns, message_id=msg.message_id,
@@ -225,6 +232,7 @@ def _place(session: Session, device: Device, msg: Incoming, now) -> PushAccepted
                                           duration_s=(last - first) / 1e9, samples=samples)
             return accepted.model_copy(update={"trip_id": latest.trip_id})
     part = 0 if latest is None else latest.part + 1
+    now = database_now(session)
     with session.begin_nested():
         row = _new_part(session, device, msg, part, now)
         _store(session, device, msg, row.id, now)
@@ -238,17 +246,16 @@ def receive(*, session: Session, device: Device, msg: Incoming) -> PushAccepted:
     if msg.readings == 0:
         return PushAccepted(outcome="empty", trip_id=None, message_id=msg.message_id)
     for _ in range(PLACE_ATTEMPTS):
-        stored_in = repository.message_exists(session, device.id, msg.session_key,
-                                              msg.message_id)
-        if stored_in is not None:
-            repository.count_repeat(session, stored_in)
-            row = session.get(PushSession, stored_in)
-            return PushAccepted(outcome="repeat", trip_id=row.trip_id if row else None,
-                                message_id=msg.message_id)
-        now = database_now(session)
         try:
-            accepted = _place(session, device, msg, now)
-        except IntegrityError:  # the same message, or the session's new part, stored at once
+            accepted = _place(session, device, msg)
+        except IntegrityError:  # stored before (a repeat), or the session's new part made at once
+            stored_in = repository.message_exists(session, device.id, msg.session_key,
+                                                  msg.message_id)
+            if stored_in is not None:
+                repository.count_repeat(session, stored_in)
+                row = session.get(PushSession, stored_in)
+                return PushAccepted(outcome="repeat", trip_id=row.trip_id if row else None,
+                                    message_id=msg.message_id)
             accepted = None
         if accepted is not None:
             return accepted

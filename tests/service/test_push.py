@@ -38,7 +38,7 @@ from app.simulator.road import make_road
 from app.simulator.trip import simulate_trip
 from app.trips.models import TripUpload
 
-from .conftest import TEST_PUSH_QUIET_S, wait_until
+from .conftest import wait_until
 from .phone import PushingPhone, unreliable_delivery
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -335,6 +335,9 @@ def test_a_session_after_its_trip_and_one_longer_than_the_longest_trip(embedded,
     assert back["outcome"] == "stored"
     assert back["trip_id"] != trip_id
     assert phone.trip(back["trip_id"]).json()["status"] == "recording"
+    # and one of the first trip's messages, coming now, is still late (not in the new trip)
+    assert phone.push(messages[5]).json() == {"outcome": "late", "trip_id": trip_id,
+                                              "message_id": messages[5]["messageId"]}
 
     # readings four hours and a second apart: the session is closed and goes on as another
     t0 = 1_767_225_600_000_000_000
@@ -357,9 +360,14 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+#: The quiet period of ``pavetrace serve`` here (s): longer than its restart takes on a busy
+#: machine, so that the session is still recording when the phone pushes again.
+SERVE_PUSH_QUIET_S = 15.0
+
+
 def _serve(database_url: str, port: int, log_path: Path) -> subprocess.Popen:
     env = {**os.environ, "PAVETRACE_DATABASE_URL": database_url,
-           "PAVETRACE_PUSH_QUIET_S": str(TEST_PUSH_QUIET_S), "PAVETRACE_SWEEP_INTERVAL_S": "1",
+           "PAVETRACE_PUSH_QUIET_S": str(SERVE_PUSH_QUIET_S), "PAVETRACE_SWEEP_INTERVAL_S": "1",
            "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     env.pop("PAVETRACE_BROKER_URL", None)
     with open(log_path, "a") as log:
