@@ -234,10 +234,13 @@ def push_phones(base: str, templates: list[str], phones: int) -> dict:
                 heads.append(head)
             latencies: list[float] = []
             resent: list[int] = []
+            parts: list[int] = []  # trips each session made (more than one: it fell quiet)
+            failed: list[str] = []
             last: dict[int, tuple[float, str]] = {}
 
             async def phone(k: int) -> None:
                 trip = ""
+                trips = set()
                 for text in templates:
                     body = text.replace("@@SESSION@@", f"bench-{k}").encode()
                     t0 = time.perf_counter()
@@ -254,7 +257,9 @@ def push_phones(base: str, templates: list[str], phones: int) -> dict:
                     if r.status_code != 200:
                         raise RuntimeError(f"push: {r.status_code} {r.text[:200]}")
                     trip = r.json()["trip_id"]
+                    trips.add(trip)
                 last[k] = (time.perf_counter(), trip)
+                parts.append(len(trips))
 
             t0 = time.perf_counter()
             await asyncio.gather(*(phone(k) for k in range(phones)))
@@ -269,12 +274,15 @@ def push_phones(base: str, templates: list[str], phones: int) -> dict:
                     status = r.json()["status"]
                     if status in ("done", "failed"):
                         if status != "done":
-                            raise RuntimeError(f"a pushed trip failed: {r.json()['error']}")
+                            failed.append(r.json()["error"])
                         done[k] = time.perf_counter() - last[k][0]
                 await asyncio.sleep(0.5)
         ms = np.array(latencies) * 1000
         to_done = np.array(list(done.values()))
+        if failed:
+            print(f"{len(failed)} last trips failed: {sorted(set(failed))}", file=sys.stderr)
         return {"messages": len(latencies), "resent": len(resent),
+                "trips": sum(parts), "failed": len(failed),
                 "rate": len(latencies) / elapsed,
                 "latency_ms": (float(np.median(ms)), float(np.percentile(ms, 95))),
                 "to_done_s": (float(np.min(to_done)), float(np.median(to_done)),
@@ -330,12 +338,12 @@ def push_main(args) -> None:
           f"process; quiet period {args.push_quiet:g} s, sweep every 5 s, one worker\n")
     names = {"sqlite": "SQLite, embedded worker", "postgres": "PostgreSQL+PostGIS, Redis"}
     print("| backend | messages (sent again) | accepted/s | latency median / p95 "
-          "| last message to done: min / median / max |")
-    print("|---|---|---|---|---|")
+          "| trips (last ones failed) | last message to done: min / median / max |")
+    print("|---|---|---|---|---|---|")
     for r in rows:
         lat, done = r["latency_ms"], r["to_done_s"]
         print(f"| {names[r['backend']]} | {r['messages']} ({r['resent']}) | {r['rate']:.0f} "
-              f"| {lat[0]:.0f} ms / {lat[1]:.0f} ms "
+              f"| {lat[0]:.0f} ms / {lat[1]:.0f} ms | {r['trips']} ({r['failed']}) "
               f"| {done[0]:.1f} s / {done[1]:.1f} s / {done[2]:.1f} s |")
 
 
