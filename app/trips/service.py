@@ -115,9 +115,10 @@ def trip_out(trip: Trip, vehicle_external_id: str | None,
 
 
 def _uploads(session: Session, trip_ids: list[str]) -> dict[str, tuple[bool, datetime | None]]:
-    """Whether each trip's raw upload is kept, and when it was dropped."""
+    """Whether each trip's raw upload is kept, and when it was dropped (a trip still
+    recording has none yet, and nothing dropped)."""
     found = repository.dropped_at(session, trip_ids)
-    return {t: (t in found and found[t] is None, found.get(t)) for t in trip_ids}
+    return {t: (found.get(t) is None, found.get(t)) for t in trip_ids}
 
 
 def read_trip(*, session: Session, device: Device, trip_id: str) -> TripOut:

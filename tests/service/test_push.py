@@ -15,10 +15,6 @@ import hashlib
 import json
 import os
 import signal
-import socket
-import subprocess
-import sys
-from pathlib import Path
 
 import httpx
 import numpy as np
@@ -38,10 +34,9 @@ from app.simulator.road import make_road
 from app.simulator.trip import simulate_trip
 from app.trips.models import TripUpload
 
-from .conftest import wait_until
 from .phone import PushingPhone, unreliable_delivery
+from .test_recovery import _free_port, _serve
 
-ROOT = Path(__file__).resolve().parents[2]
 #: The issue's tolerances between a pushed drive and the same drive uploaded as one file.
 SAME_POSITION_M = 0.05
 SAME_HEIGHT_M = 0.001
@@ -62,13 +57,11 @@ def drive():
                          cruise_speed_mps=8.0)
 
 
-@pytest.fixture(scope="module", params=["embedded", pytest.param("production",
-                                                                  marks=pytest.mark.postgres)])
-def stack(request):
-    name = "embedded_settings" if request.param == "embedded" else "production_settings"
-    settings = request.getfixturevalue(name)
-    with TestClient(create_app(settings)) as client:
-        yield request.param, settings, client
+@pytest.fixture(scope="module")
+def stack(stack_client):
+    """The whole app on the embedded default, then on the production stack (conftest's)."""
+    settings = stack_client.app.state.runtime.settings
+    return ("production" if settings.broker_url else "embedded"), settings, stack_client
 
 
 @pytest.fixture(scope="module")
@@ -352,43 +345,30 @@ def test_a_session_after_its_trip_and_one_longer_than_the_longest_trip(embedded,
     assert failed["error"]
 
 
+def test_a_trip_deleted_while_recording_takes_its_messages(embedded, drive):
+    phone = PushingPhone(embedded, "deletes")
+    phone.push_url()
+    messages = sensorlogger_push_messages(drive.recording, session_id="deleted")
+    trip_id = phone.push_all(messages[:10])[0]["trip_id"]
+    assert phone.trip(trip_id).json()["upload_kept"] is True  # nothing dropped
+    assert embedded.delete(f"/v1/trips/{trip_id}", headers=phone.headers).status_code == 204
+    assert _rows(embedded, PushMessage, device_id=phone.device_id) == 0
+    assert _rows(embedded, PushSession, device_id=phone.device_id) == 0
+    again = phone.push(messages[10]).json()  # the phone goes on: a new trip, recording
+    assert again["outcome"] == "stored"
+    assert again["trip_id"] != trip_id
+    assert phone.trip(again["trip_id"]).json()["status"] == "recording"
+
+
 # -- pavetrace serve killed between messages ------------------------------------------------
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 #: The quiet period of ``pavetrace serve`` here (s): longer than its restart takes on a busy
 #: machine, so that the session is still recording when the phone pushes again.
 SERVE_PUSH_QUIET_S = 15.0
 
 
-def _serve(database_url: str, port: int, log_path: Path) -> subprocess.Popen:
-    env = {**os.environ, "PAVETRACE_DATABASE_URL": database_url,
-           "PAVETRACE_PUSH_QUIET_S": str(SERVE_PUSH_QUIET_S), "PAVETRACE_SWEEP_INTERVAL_S": "1",
-           "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    env.pop("PAVETRACE_BROKER_URL", None)
-    with open(log_path, "a") as log:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port",
-             str(port)], cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT,
-            start_new_session=True)
-
-    def up() -> bool:
-        if proc.poll() is not None:
-            raise AssertionError(f"pavetrace serve exited: {log_path.read_text()[-2000:]}")
-        try:
-            return httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200
-        except httpx.HTTPError:
-            return False
-
-    wait_until(up, 60, "pavetrace serve to answer", interval=0.2)
-    return proc
-
-
-def test_pavetrace_serve_killed_between_messages_loses_nothing(tmp_path, drive):
+def test_pavetrace_serve_killed_between_messages_loses_nothing(tmp_path, drive, monkeypatch):
+    monkeypatch.setenv("PAVETRACE_PUSH_QUIET_S", str(SERVE_PUSH_QUIET_S))
     url = f"sqlite:///{tmp_path / 'pavetrace.sqlite3'}"
     port = _free_port()
     log_path = tmp_path / "serve.log"
