@@ -17,7 +17,7 @@ counts and pages from the R*Tree's nodes alone. Its counting dimensions (devices
 hold [2 v, 2 v + 1], never an interval of zero width (see ``_span``).
 
 Revision ID: 0007
-Revises: 0005
+Revises: 0006
 Create Date: 2026-12-15
 """
 
@@ -26,7 +26,7 @@ from alembic import op
 from geoalchemy2 import Geometry
 
 revision = "0007"
-down_revision = "0005"
+down_revision = "0006"
 branch_labels = None
 depends_on = None
 

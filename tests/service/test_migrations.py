@@ -79,16 +79,20 @@ _NEW_COLUMNS = {("detections", "severity_mps2"), ("detections", "height_resolved
 #: Columns that later revisions add (0003: the job lease), absent at 0002.
 _LATER_COLUMNS = {("trips", "lease_expires_at"), ("trips", "lease_owner"), ("trips", "retry_at"),
                   ("devices", "revoked_at"), ("trips", "anomaly_count"),
-                  ("trip_uploads", "dropped_at"),
+                  ("trip_uploads", "dropped_at"), ("trips", "samples"),
                   # 0007: segments and repaired potholes
                   *{(table, column) for table in ("anomalies", "detections")
                     for column in ("start_lat", "start_lon", "end_lat", "end_lon", "heading_deg")},
                   ("anomalies", "status"), ("anomalies", "misses"), ("anomalies", "last_missed")}
-#: Indexes that later revisions add (0005: a device's trips, the uploads still kept).
-_LATER_INDEXES = {"ix_trips_device_id_uploaded_at", "ix_trip_uploads_kept"}
-#: Tables that later revisions add (0004: agency keys), absent at 0002.
-_LATER_TABLES = {"agency_keys", "anomaly_misses", "roughness_stretches",
-                 "roughness_observations"}
+#: Indexes that later revisions add (0005: a device's trips, the uploads still kept; 0006: the
+#: push sessions' and messages').
+_LATER_INDEXES = {"ix_trips_device_id_uploaded_at", "ix_trip_uploads_kept",
+                  "ix_push_secrets_device_id", "ix_push_sessions_status_last_message_at",
+                  "ix_push_sessions_trip_id", "ix_push_messages_push_session_id"}
+#: Tables that later revisions add (0004: agency keys; 0006: push; 0007: repairs, roughness),
+#: absent at 0002.
+_LATER_TABLES = {"agency_keys", "push_secrets", "push_sessions", "push_messages",
+                 "anomaly_misses", "roughness_stretches", "roughness_observations"}
 
 
 def _but_later_columns(diffs: list) -> list:
