@@ -1,11 +1,11 @@
 """Repaired potholes: a feature that trips keep driving over without feeling it has probably
 been filled (or a bump taken away).
 
-For each processed trip, the published anomalies on its path are found: within
-PASS_RADIUS_M of its track, where its profile could be trusted (the stretches the
-roughness layer trusts) and outside the privacy margin of its start and end, and, for a
-pothole, travelled in its direction (heading within ``geo.HEADING_TOLERANCE_DEG``; a speed
-bump either way). Each one the trip did not detect (no detection of the trip merged into it
+For each processed trip, the published anomalies on its path are found: within the merge
+radius of its track (at most PASS_RADIUS_MAX_M), where its profile could be trusted (the
+stretches the roughness layer trusts) and outside the privacy margin of its start and end,
+and, for a pothole, travelled in its direction (heading within
+``geo.HEADING_TOLERANCE_DEG``; a speed bump either way). Each one the trip did not detect (no detection of the trip merged into it
 or lies, of its type and way, within the largest merge radius of it) is a miss, stored
 with the trip (``anomaly_misses``).
 
@@ -21,7 +21,7 @@ as soon as the recent passes are no longer mostly misses."""
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
@@ -34,12 +34,15 @@ from app.anomalies.models import Anomaly, AnomalyMiss
 from app.anomalies.privacy import TripEnds
 from app.engine.results import TripResult
 
-#: How close (m) a trip's track must come to an anomaly's centre to have driven over it: a
-#: lane is 3-3.5 m wide, so within 5 m the track is in its lane or the next, and the merge
-#: radius's floor (PAVETRACE_MERGE_RADIUS_MIN_M, 5 m) is what two sightings of one feature
-#: are allowed apart at the best GPS accuracy.
-PASS_RADIUS_M = 5.0
-#: The spacing (m) at which the track is sampled to find the passes: a fifth of the radius.
+#: The most (m) a trip's track may pass from an anomaly's centre to have driven over it. The
+#: radius is the merge's for two sightings of the anomaly's detection accuracy (a detection
+#: of the trip there would have joined it: clip(2 sqrt(2) acc, 5 m, ...)), at most this: a
+#: lane is 3-3.5 m wide and a parallel street a block away, and with the phones' 3-5 m the
+#: track and the anomaly's mean are measured to lie up to 6 m apart where a car did drive
+#: over it (tests/service/test_repairs_stack.py: 4.3 m from the true pothole, 1-3 m
+#: between the true one and the merged one).
+PASS_RADIUS_MAX_M = 10.0
+#: The spacing (m) at which the track is sampled to find the passes.
 TRACK_STEP_M = 1.0
 #: The length (m) of the track's pieces whose boxes query the anomalies.
 QUERY_PIECE_M = 500.0
@@ -102,11 +105,12 @@ def _xy(lat, lon, lat0: float, lon0: float):
 def passes_over(
     session: Session, result: TripResult, *, ends: TripEnds,
     trusted: Sequence[tuple[float, float]], min_devices: int | None, start_time: datetime,
-    t0: float,
+    t0: float, radius_of: Callable[[Anomaly], float],
 ) -> list[Pass]:
     """The published anomalies (seen by ``min_devices`` devices; any with None) that the trip
     drove over in their direction where a pass counts (module docstring); ``trusted`` the
-    trip's trusted spans along its distance (m)."""
+    trip's trusted spans along its distance (m), ``radius_of`` how close to an anomaly the
+    track must come (capped at PASS_RADIUS_MAX_M)."""
     along, lat, lon, t = _track(result, ends, trusted)
     if along.size == 0:
         return []
@@ -117,8 +121,8 @@ def passes_over(
     for k in np.unique(pieces):
         sel = pieces == k
         la, lo = lat[sel], lon[sel]
-        x0, y0, _, _ = geo.box_around(float(la.min()), float(lo.min()), PASS_RADIUS_M)
-        _, _, x1, y1 = geo.box_around(float(la.max()), float(lo.max()), PASS_RADIUS_M)
+        x0, y0, _, _ = geo.box_around(float(la.min()), float(lo.min()), PASS_RADIUS_MAX_M)
+        _, _, x1, y1 = geo.box_around(float(la.max()), float(lo.max()), PASS_RADIUS_MAX_M)
         stmt = repository.bbox_select(dialect, (x0, y0, x1, y1), min_devices=min_devices)
         for a in session.scalars(stmt):
             found[a.id] = a
@@ -127,7 +131,7 @@ def passes_over(
         x, y = _xy(lat, lon, a.lat, a.lon)
         r = np.hypot(x, y)
         i = int(np.argmin(r))
-        if r[i] > PASS_RADIUS_M:
+        if r[i] > min(PASS_RADIUS_MAX_M, radius_of(a)):
             continue
         heading = track.heading_at(float(along[i]))
         if not geo.same_way(a.type, heading, a.heading_deg):

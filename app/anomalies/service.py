@@ -292,7 +292,9 @@ def merge_trip(
     sightings = sightings_from_result(result, settings=settings, start_time=start_time, t0=t0)
     passes = repairs.passes_over(session, result, ends=trip_ends(result, settings),
                                  trusted=trusted, min_devices=publish_floor(settings),
-                                 start_time=start_time, t0=t0)
+                                 start_time=start_time, t0=t0,
+                                 radius_of=lambda a: merge_radius_m(
+                                     a.detection_accuracy_m, a.detection_accuracy_m, settings))
     ids = merge_trip_detections(session=session, trip_id=trip_id, device_id=device_id,
                                 sightings=sightings, settings=settings,
                                 also_lock=[(q.lat, q.lon) for q in passes])
