@@ -5,9 +5,9 @@ For each processed trip, the published anomalies on its path are found: within t
 radius of its track (at most PASS_RADIUS_MAX_M), where its profile could be trusted (the
 stretches the roughness layer trusts) and outside the privacy margin of its start and end,
 and, for a pothole, travelled in its direction (heading within
-``geo.HEADING_TOLERANCE_DEG``; a speed bump either way). Each one the trip did not detect (no detection of the trip merged into it
-or lies, of its type and way, within the largest merge radius of it) is a miss, stored
-with the trip (``anomaly_misses``).
+``geo.HEADING_TOLERANCE_DEG``; a speed bump either way). Each one the trip did not detect
+(no detection of the trip merged into it or lies, of its type and way, within the largest
+merge radius of it) is a miss, stored with the trip (``anomaly_misses``).
 
 An anomaly's passes are its trips that detected it (hits, at their first detection's
 time) and its misses, in time order. Of the last RECENT_PASSES, when at least
