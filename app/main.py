@@ -26,6 +26,7 @@ from app.core.middleware import AllowedHosts, BodySizeLimit
 from app.core.runtime import Runtime
 from app.devices.endpoints import router as devices_router
 from app.importers.native import NativeTrip
+from app.ogc import endpoints as ogc
 from app.run import job_runners, migrate
 from app.trips.endpoints import router as trips_router
 from app.vehicles.endpoints import router as vehicles_router
@@ -124,6 +125,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(trips_router)
     app.include_router(vehicles_router)
     app.include_router(anomalies_router)
+    app.include_router(ogc.router)
     install_docs(app)
 
     def openapi() -> dict:
@@ -132,6 +134,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         schema = get_openapi(title=app.title, version=app.version, summary=app.summary,
                              routes=app.routes)
         _document_errors_as_answered(schema)
+        ogc.document(schema)
         native = NativeTrip.model_json_schema(ref_template="#/components/schemas/{model}")
         components = schema.setdefault("components", {}).setdefault("schemas", {})
         components.update(native.pop("$defs", {}))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from datetime import datetime
 
 from geoalchemy2 import Geometry
 from sqlalchemy import Column, Integer, MetaData, Select, Table, func, literal_column, select
@@ -27,6 +28,8 @@ anomalies_rtree = Table(
 anomalies_geom = literal_column("anomalies.geom", type_=Geometry("POINT", srid=4326))
 
 BBox = tuple[float, float, float, float]
+#: A time interval (aware datetimes), either end None when open.
+Interval = tuple[datetime | None, datetime | None]
 
 
 def _in_rtree(bbox: BBox) -> tuple:
@@ -51,11 +54,18 @@ def in_bbox(stmt: Select, dialect: str, bbox: BBox) -> Select:
 
 def bbox_select(
     dialect: str, bbox: BBox, *, type_: str | None = None, min_observations: int | None = None,
-    min_devices: int | None = None, fed_by: str | None = None,
+    min_devices: int | None = None, fed_by: str | None = None, seen: Interval | None = None,
 ) -> Select:
     """The anomalies in the box: of ``type_``, seen by at least ``min_observations`` trips and
-    ``min_devices`` devices, and fed by a detection of device ``fed_by`` (each when given)."""
+    ``min_devices`` devices, fed by a detection of device ``fed_by``, and seen by a trip at
+    some time of ``seen`` (from first_seen to last_seen; each when given)."""
     stmt = in_bbox(select(Anomaly), dialect, bbox)
+    if seen is not None:
+        start, end = seen
+        if start is not None:
+            stmt = stmt.where(Anomaly.last_seen >= start)
+        if end is not None:
+            stmt = stmt.where(Anomaly.first_seen <= end)
     if type_ is not None:
         stmt = stmt.where(Anomaly.type == type_)
     if min_observations is not None:
@@ -108,12 +118,13 @@ def count_select(dialect: str, bbox: BBox, **filters) -> Select:
 
 def find_in_bbox(
     session: Session, bbox: BBox, *, type_: str | None = None, min_observations: int | None = None,
-    min_devices: int | None = None, fed_by: str | None = None, limit: int = 100, offset: int = 0,
+    min_devices: int | None = None, fed_by: str | None = None, seen: Interval | None = None,
+    limit: int = 100, offset: int = 0,
 ) -> tuple[list[Anomaly], int]:
     """One page of the anomalies in the box, ordered by id, and how many match in all."""
     dialect = session.get_bind().dialect.name
     filters = {"type_": type_, "min_observations": min_observations,
-               "min_devices": min_devices, "fed_by": fed_by}
+               "min_devices": min_devices, "fed_by": fed_by, "seen": seen}
     rows = list(session.scalars(page_select(dialect, bbox, limit=limit, offset=offset,
                                             **filters)))
     if offset == 0 and len(rows) < limit:
@@ -140,3 +151,15 @@ def fed_by(session: Session, anomaly_id: int, device_id: str) -> bool:
 
 def detections_of_trip(session: Session, trip_id: str) -> Sequence[Detection]:
     return session.scalars(select(Detection).where(Detection.trip_id == trip_id)).all()
+
+
+def extent(session: Session, *, min_devices: int | None = None) -> tuple | None:
+    """``(min_lon, min_lat, max_lon, max_lat, first_seen, last_seen)`` of the anomalies seen
+    by at least ``min_devices`` devices (all without), None when there is none."""
+    stmt = select(func.min(Anomaly.lon), func.min(Anomaly.lat), func.max(Anomaly.lon),
+                  func.max(Anomaly.lat), func.min(Anomaly.first_seen),
+                  func.max(Anomaly.last_seen))
+    if min_devices is not None:
+        stmt = stmt.where(Anomaly.devices >= min_devices)
+    row = session.execute(stmt).one()
+    return None if row[0] is None else tuple(row)

@@ -227,6 +227,17 @@ def merge_trip_detections(
 
 def parse_bbox(text_: str, settings: Settings) -> repository.BBox:
     """``minLon,minLat,maxLon,maxLat`` checked: numbers, in range, not inverted, not too large."""
+    min_lon, min_lat, max_lon, max_lat = read_bbox(text_)
+    area = geo.bbox_area_km2(min_lon, min_lat, max_lon, max_lat)
+    if area > settings.max_bbox_area_km2:
+        raise InvalidInput(
+            f"bbox covers {area:.0f} km^2, more than the limit of "
+            f"{settings.max_bbox_area_km2:.0f} km^2; ask for a smaller box.", field="bbox")
+    return min_lon, min_lat, max_lon, max_lat
+
+
+def read_bbox(text_: str) -> repository.BBox:
+    """``minLon,minLat,maxLon,maxLat`` checked: numbers, in range, not inverted (any size)."""
     parts = text_.split(",")
     if len(parts) != 4:
         raise InvalidInput("bbox must be four numbers: minLon,minLat,maxLon,maxLat.", field="bbox")
@@ -245,11 +256,6 @@ def parse_bbox(text_: str, settings: Settings) -> repository.BBox:
         raise InvalidInput(
             "bbox is inverted or empty: minLon must be below maxLon and minLat below maxLat "
             "(boxes across the antimeridian are not supported).", field="bbox")
-    area = geo.bbox_area_km2(min_lon, min_lat, max_lon, max_lat)
-    if area > settings.max_bbox_area_km2:
-        raise InvalidInput(
-            f"bbox covers {area:.0f} km^2, more than the limit of "
-            f"{settings.max_bbox_area_km2:.0f} km^2; ask for a smaller box.", field="bbox")
     return min_lon, min_lat, max_lon, max_lat
 
 
@@ -261,12 +267,14 @@ def publish_floor(settings: Settings) -> int | None:
 def query_anomalies(
     *, session: Session, bbox: repository.BBox, type_: str | None, min_observations: int | None,
     limit: int, offset: int, min_devices: int | None = None, fed_by: str | None = None,
+    seen: repository.Interval | None = None,
 ) -> tuple[list[Anomaly], int]:
     """The anomalies in the box (ordered by id) and how many match: those seen by at least
     ``min_devices`` devices (the public floor, :func:`publish_floor`; None for an agency), or,
-    with ``fed_by``, those a detection of that device is part of."""
+    with ``fed_by``, those a detection of that device is part of; with ``seen``, those a trip
+    saw at some time of that interval."""
     return repository.find_in_bbox(session, bbox, type_=type_, min_observations=min_observations,
-                                   min_devices=min_devices, fed_by=fed_by,
+                                   min_devices=min_devices, fed_by=fed_by, seen=seen,
                                    limit=limit, offset=offset)
 
 
