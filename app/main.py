@@ -28,6 +28,7 @@ from app.devices.endpoints import router as devices_router
 from app.importers.native import NativeTrip
 from app.ogc import endpoints as ogc
 from app.run import job_runners, migrate
+from app.tiles.endpoints import router as tiles_router
 from app.trips.endpoints import router as trips_router
 from app.vehicles.endpoints import router as vehicles_router
 
@@ -126,6 +127,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(vehicles_router)
     app.include_router(anomalies_router)
     app.include_router(ogc.router)
+    app.include_router(tiles_router)
     install_docs(app)
 
     def openapi() -> dict:

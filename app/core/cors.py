@@ -8,8 +8,9 @@ from starlette.datastructures import Headers
 from starlette.middleware.cors import CORSMiddleware
 from starlette.responses import JSONResponse, Response
 
-#: The routes a page of another origin may read: the anomalies and the health check.
-PUBLIC_READ_PREFIXES = ("/v1/anomalies", "/healthz")
+#: The routes a page of another origin may read: the anomalies (also as OGC API Features and
+#: vector tiles) and the health check.
+PUBLIC_READ_PREFIXES = ("/v1/anomalies", "/ogc", "/v1/tiles", "/healthz")
 #: What a page may do there: read.
 ALLOWED_METHODS = ("GET", "HEAD")
 #: What a page may send there besides the CORS-safelisted headers: an agency's key (a page

@@ -1,0 +1,130 @@
+"""Tiles of the Web Mercator grid (EPSG:3857, the XYZ scheme of web maps: tile 0/0/0 is the
+world, y grows southwards) and their encoding as Mapbox vector tiles (MVT 2.1)."""
+
+from __future__ import annotations
+
+import math
+
+import mapbox_vector_tile
+import numpy as np
+import shapely
+from shapely.geometry import shape
+from sqlalchemy.orm import Session
+
+from app.core.config import Settings
+from app.core.errors import NotFound
+from app.maplayers import LAYERS, MapLayer, Query
+from app.maplayers.base import BBox
+from app.tiles import repository
+
+#: The radius of the Web Mercator sphere (EPSG:3857: WGS 84's semi-major axis, m).
+MERCATOR_RADIUS_M = 6_378_137.0
+#: Half the width of the Web Mercator world (m): its x and y run from -this to +this.
+MERCATOR_HALF_M = math.pi * MERCATOR_RADIUS_M
+#: The southern and northern limit of the Web Mercator grid (degrees): atan(sinh(pi)).
+MERCATOR_MAX_LAT = math.degrees(math.atan(math.sinh(math.pi)))
+#: Units across a tile: the default of the MVT specification and of ST_AsMVT.
+TILE_EXTENT = 4096
+#: Units kept around a tile, so that symbols at its edge are not cut: ST_AsMVTGeom's default.
+TILE_BUFFER = 64
+#: The deepest zoom served: web maps (Leaflet, MapLibre) go to 22; a tile there is ~10 m wide.
+MAX_ZOOM = 22
+#: The most features of one layer in one tile: a city at low zoom; beyond it, those with the
+#: smallest ids (a page of the layer).
+MAX_TILE_FEATURES = 20_000
+#: The media type of a Mapbox vector tile (IANA).
+MVT_MEDIA_TYPE = "application/vnd.mapbox-vector-tile"
+
+
+def layer_or_404(name: str) -> MapLayer:
+    layer = LAYERS.get(name)
+    if layer is None:
+        raise NotFound(f"There is no tile layer {name!r}; the layers are {', '.join(LAYERS)}.",
+                       field="layer")
+    return layer
+
+
+def check_tile(z: int, x: int, y: int) -> None:
+    """404 for a tile the grid does not have, saying which are."""
+    if z > MAX_ZOOM:
+        raise NotFound(f"There is no tile at zoom {z}: the zoom levels go from 0 to {MAX_ZOOM}.",
+                       field="z")
+    last = 2 ** z - 1
+    if x > last or y > last:
+        raise NotFound(f"There is no tile {z}/{x}/{y}: at zoom {z}, x and y go from 0 to "
+                       f"{last}.", field="x" if x > last else "y")
+
+
+def mercator(lon: float, lat: float) -> tuple[float, float]:
+    """Web Mercator x and y (m) of a WGS 84 position."""
+    lat = max(-MERCATOR_MAX_LAT, min(MERCATOR_MAX_LAT, lat))
+    return (math.radians(lon) * MERCATOR_RADIUS_M,
+            math.log(math.tan(math.pi / 4 + math.radians(lat) / 2)) * MERCATOR_RADIUS_M)
+
+
+def _lonlat(mx: float, my: float) -> tuple[float, float]:
+    return (math.degrees(mx / MERCATOR_RADIUS_M),
+            math.degrees(2 * math.atan(math.exp(my / MERCATOR_RADIUS_M)) - math.pi / 2))
+
+
+def tile_envelope(z: int, x: int, y: int, *, buffer: float = 0.0) -> BBox:
+    """The tile's (min_x, min_y, max_x, max_y) in Web Mercator (m), widened by ``buffer``
+    tile units on every side (ST_TileEnvelope, and the margin of ST_AsMVTGeom)."""
+    size = 2 * MERCATOR_HALF_M / 2 ** z
+    margin = size * buffer / TILE_EXTENT
+    min_x = -MERCATOR_HALF_M + x * size
+    max_y = MERCATOR_HALF_M - y * size
+    return (min_x - margin, max_y - size - margin, min_x + size + margin, max_y + margin)
+
+
+def tile_bbox(z: int, x: int, y: int) -> BBox:
+    """The longitudes and latitudes of the tile and its buffer: the box its features are
+    read from."""
+    min_x, min_y, max_x, max_y = tile_envelope(z, x, y, buffer=TILE_BUFFER)
+    lon0, lat0 = _lonlat(max(min_x, -MERCATOR_HALF_M), min_y)
+    lon1, lat1 = _lonlat(min(max_x, MERCATOR_HALF_M), max_y)
+    return (max(lon0, -180.0), max(lat0, -90.0), min(lon1, 180.0), min(lat1, 90.0))
+
+
+def encode(layer: MapLayer, features: list[dict], z: int, x: int, y: int) -> bytes:
+    """GeoJSON features as one layer of a vector tile, as ST_AsMVT would make it: in tile
+    units, cut at the tile's buffer, with the layer's tile properties (nulls left out)."""
+    envelope = tile_envelope(z, x, y)
+    clip = tile_envelope(z, x, y, buffer=TILE_BUFFER)
+    rows = []
+    for f in features:
+        geometry = shapely.clip_by_rect(shapely.transform(shape(f["geometry"]), _projected),
+                                        *clip)
+        if geometry.is_empty:
+            continue
+        props = {k: f["properties"][k] for k in layer.tile_properties
+                 if f["properties"].get(k) is not None}
+        rows.append({"geometry": geometry, "properties": props, "id": f["id"]})
+    if not rows:
+        return b""
+    return mapbox_vector_tile.encode(
+        [{"name": layer.id, "features": rows}],
+        default_options={"quantize_bounds": envelope, "extents": TILE_EXTENT})
+
+
+def _projected(lonlat: np.ndarray) -> np.ndarray:
+    """:func:`mercator` of an (n, 2) array of longitudes and latitudes."""
+    lat = np.radians(np.clip(lonlat[:, 1], -MERCATOR_MAX_LAT, MERCATOR_MAX_LAT))
+    return np.column_stack([np.radians(lonlat[:, 0]) * MERCATOR_RADIUS_M,
+                            np.log(np.tan(np.pi / 4 + lat / 2)) * MERCATOR_RADIUS_M])
+
+
+def tile(*, session: Session, settings: Settings, layer: MapLayer, z: int, x: int, y: int,
+         everything: bool) -> bytes:
+    """The layer's tile z/x/y: what the reader may see (published, or everything for an
+    agency); empty bytes for a tile with no feature (a valid, empty tile)."""
+    check_tile(z, x, y)
+    box = tile_bbox(z, x, y)
+    if session.get_bind().dialect.name == "postgresql":
+        return repository.postgis_tile(session, layer.tile_select(settings, box, everything),
+                                       name=layer.id, properties=layer.tile_properties,
+                                       z=z, x=x, y=y, extent=TILE_EXTENT, buffer=TILE_BUFFER,
+                                       limit=MAX_TILE_FEATURES)
+    features, _matched = layer.page(session, settings, Query(
+        bbox=box, limit=MAX_TILE_FEATURES, offset=0, everything=everything))
+    return encode(layer, features, z, x, y)

@@ -1,0 +1,172 @@
+"""Vector tiles (``GET /v1/tiles/{layer}/{z}/{x}/{y}.pbf``) on both databases: PostGIS's
+ST_AsMVT and the mapbox-vector-tile package put each feature in the tile that holds it, at the
+pixel Web Mercator says, with the GeoJSON feature's properties; what is not published stays
+out of the public tiles; a tile with nothing is a valid empty tile; a tile that does not exist
+is 404."""
+
+from __future__ import annotations
+
+import math
+from datetime import UTC, datetime
+
+import mapbox_vector_tile
+import pytest
+from sqlalchemy import delete, insert, select
+
+from app.agencies.models import AgencyKey
+from app.agencies.service import create_key
+from app.anomalies.models import Anomaly
+from app.tiles.service import MAX_ZOOM, MVT_MEDIA_TYPE, TILE_EXTENT
+
+#: Far from the other tests' roads: Reykjavik, where Web Mercator stretches the most of any
+#: test place (65 degrees north), so a wrong projection shows.
+PLACE = (64.1466, -21.9426)
+SEEN = datetime(2026, 3, 4, 5, 6, 7, tzinfo=UTC)
+
+
+def tile_xy(lat: float, lon: float, z: int) -> tuple[float, float]:
+    """The fractional tile x, y of a position at zoom z: the web maps' formula (the XYZ tile
+    names of OpenStreetMap's wiki), written out here apart from app/tiles."""
+    n = 2 ** z
+    phi = math.radians(lat)
+    return ((lon + 180.0) / 360.0 * n,
+            (1.0 - math.log(math.tan(phi) + 1.0 / math.cos(phi)) / math.pi) / 2.0 * n)
+
+
+def where(lat: float, lon: float, z: int) -> tuple[int, int, float, float]:
+    """The tile holding the position, and its pixel in that tile (0..4096, y down)."""
+    fx, fy = tile_xy(lat, lon, z)
+    x, y = math.floor(fx), math.floor(fy)
+    return x, y, (fx - x) * TILE_EXTENT, (fy - y) * TILE_EXTENT
+
+
+@pytest.fixture(scope="module")
+def client(stack_client):
+    return stack_client
+
+
+@pytest.fixture(scope="module")
+def rows(client) -> dict[str, dict]:
+    """Two published anomalies, a few metres apart, one seen by one device alone, and one
+    at a known pixel near a tile's east edge (rows as the merge stores them)."""
+    lat, lon = PLACE
+    base = {"accuracy_m": 3.0, "detection_accuracy_m": 3.0, "length_m": 0.9, "confidence": 0.87,
+            "observations": 3, "devices": 2, "first_seen": SEEN, "last_seen": SEEN,
+            "height_resolved": True}
+    # 10 tile units west of the east edge of its tile at zoom 18
+    x, _y, _px, _py = where(lat, lon, 18)
+    edge_lon = (x + 1 - 10 / TILE_EXTENT) / 2 ** 18 * 360.0 - 180.0
+    wanted = {
+        "bump": {**base, "type": "speed_bump", "lat": lat, "lon": lon, "height_m": 0.07,
+                 "severity_mps2": 4.25},
+        "pothole": {**base, "type": "pothole", "lat": lat + 3e-4, "lon": lon + 2e-4,
+                    "height_m": -0.05, "severity_mps2": None, "height_resolved": False},
+        "lone": {**base, "type": "pothole", "lat": lat - 2e-4, "lon": lon - 3e-4,
+                 "height_m": -0.04, "observations": 1, "devices": 1},
+        "edge": {**base, "type": "speed_bump", "lat": lat + 1e-4, "lon": edge_lon,
+                 "height_m": 0.06},
+    }
+    with client.app.state.runtime.session_factory() as s:
+        s.execute(delete(Anomaly))
+        for row in wanted.values():
+            row["id"] = s.scalar(insert(Anomaly).values(**row).returning(Anomaly.id))
+        s.commit()
+    return wanted
+
+
+@pytest.fixture(scope="module")
+def agency(client) -> dict[str, str]:
+    with client.app.state.runtime.session_factory() as s:
+        s.execute(delete(AgencyKey).where(AgencyKey.name == "tiles agency"))
+        _key, key = create_key(session=s, name="tiles agency")
+        s.commit()
+    return {"X-API-Key": key}
+
+
+def get_tile(client, z: int, x: int, y: int, headers=None) -> dict:
+    r = client.get(f"/v1/tiles/anomalies/{z}/{x}/{y}.pbf", headers=headers)
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"] == MVT_MEDIA_TYPE
+    decoded = mapbox_vector_tile.decode(r.content, default_options={"y_coord_down": True})
+    return {f["id"]: f for f in decoded.get("anomalies", {}).get("features", [])}
+
+
+@pytest.mark.parametrize("z", [12, 16, 20])
+def test_each_feature_is_in_its_tile_at_its_pixel(client, rows, z):
+    for name in ("bump", "pothole"):
+        row = rows[name]
+        x, y, px, py = where(row["lat"], row["lon"], z)
+        features = get_tile(client, z, x, y)
+        assert row["id"] in features, (name, z, x, y, features)
+        got = features[row["id"]]
+        assert got["geometry"]["type"] == "Point"
+        assert got["geometry"]["coordinates"] == pytest.approx([px, py], abs=1.0), (name, z)
+        assert rows["lone"]["id"] not in features  # published only
+
+
+def test_the_properties_are_the_geojson_features(client, rows):
+    z = 16
+    for name in ("bump", "pothole"):
+        row = rows[name]
+        x, y, _px, _py = where(row["lat"], row["lon"], z)
+        got = get_tile(client, z, x, y)[row["id"]]["properties"]
+        geojson = client.get(f"/v1/anomalies/{row['id']}").json()["properties"]
+        assert got == {k: v for k, v in geojson.items() if v is not None}, name
+    assert got["height_resolved"] is False
+    assert "severity_mps2" not in got
+
+
+def test_an_agency_key_sees_the_unpublished_too(client, rows, agency):
+    row = rows["lone"]
+    x, y, px, py = where(row["lat"], row["lon"], 16)
+    assert row["id"] not in get_tile(client, 16, x, y)
+    features = get_tile(client, 16, x, y, headers=agency)
+    assert features[row["id"]]["geometry"]["coordinates"] == pytest.approx([px, py], abs=1.0)
+    r = client.get(f"/v1/tiles/anomalies/16/{x}/{y}.pbf", headers={"X-API-Key": "not-a-key"})
+    assert r.status_code == 401
+    assert "X-API-Key" in r.json()["detail"]
+
+
+def test_a_feature_near_an_edge_is_also_in_the_neighbour_s_buffer(client, rows):
+    row = rows["edge"]
+    x, y, px, py = where(row["lat"], row["lon"], 18)
+    assert px == pytest.approx(TILE_EXTENT - 10, abs=0.5)
+    own = get_tile(client, 18, x, y)[row["id"]]["geometry"]["coordinates"]
+    beside = get_tile(client, 18, x + 1, y)[row["id"]]["geometry"]["coordinates"]
+    assert own == pytest.approx([TILE_EXTENT - 10, py], abs=1.0)
+    assert beside == pytest.approx([-10, py], abs=1.0)
+    assert row["id"] not in get_tile(client, 18, x + 2, y)  # beyond the buffer
+
+
+def test_a_tile_with_nothing_is_a_valid_empty_tile(client, rows):
+    x, y, _px, _py = where(-PLACE[0], PLACE[1], 10)  # the southern ocean
+    r = client.get(f"/v1/tiles/anomalies/10/{x}/{y}.pbf")
+    assert r.status_code == 200
+    assert r.headers["content-type"] == MVT_MEDIA_TYPE
+    assert mapbox_vector_tile.decode(r.content) == {}
+
+
+def test_the_world_tile_holds_them_all(client, rows):
+    features = get_tile(client, 0, 0, 0)
+    assert set(features) == {rows[n]["id"] for n in ("bump", "pothole", "edge")}
+
+
+@pytest.mark.parametrize(("url", "status", "words"), [
+    (f"/v1/tiles/anomalies/{MAX_ZOOM + 1}/0/0.pbf", 404, f"from 0 to {MAX_ZOOM}"),
+    ("/v1/tiles/anomalies/2/4/0.pbf", 404, "x and y go from 0 to 3"),
+    ("/v1/tiles/anomalies/2/0/4.pbf", 404, "x and y go from 0 to 3"),
+    ("/v1/tiles/potholes/2/0/0.pbf", 404, "the layers are anomalies"),
+    ("/v1/tiles/anomalies/-1/0/0.pbf", 422, "z"),
+    ("/v1/tiles/anomalies/1/a/0.pbf", 422, "x"),
+])
+def test_tiles_that_do_not_exist_are_refused_with_a_sentence(client, url, status, words):
+    r = client.get(url)
+    assert r.status_code == status, r.text
+    assert words in r.json()["detail"]
+
+
+def test_the_rows_are_those_of_the_database(client, rows):
+    """The fixture's rows are the database's: nothing else lies in these tiles."""
+    with client.app.state.runtime.session_factory() as s:
+        ids = set(s.scalars(select(Anomaly.id)))
+    assert ids == {r["id"] for r in rows.values()}
