@@ -202,6 +202,47 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
     call("GET", "/v1/anomalies/987654321")
     call("GET", "/v1/anomalies/abc")
 
+    # OGC API Features: 200 (the landing page, conformance, collections, items with a next
+    # link, an item; anyone's and an agency's), 400 (an OGC exception), 401, 404
+    call("GET", "/ogc")
+    call("GET", "/ogc?f=xml")
+    call("GET", "/ogc/conformance?f=json")
+    call("GET", "/ogc/conformance?limit=1")
+    call("GET", "/ogc/collections")
+    call("GET", "/ogc/collections", headers=agency)
+    call("GET", "/ogc/collections", headers={"X-API-Key": "not-a-key"})
+    call("GET", "/ogc/collections?bbox=1,2,3,4")
+    call("GET", "/ogc/collections/anomalies")
+    call("GET", "/ogc/collections/anomalies", headers={"X-API-Key": "not-a-key"})
+    call("GET", "/ogc/collections/anomalies?f=html")
+    call("GET", "/ogc/collections/roads")
+    call("GET", f"/ogc/collections/anomalies/items?bbox={BOX}&limit=1", headers=agency)
+    assert [link["rel"] for link in answers[-1].json()["links"]] == ["self", "collection", "next"]
+    call("GET", f"/ogc/collections/anomalies/items?bbox={BOX}&limit=1&offset=1&datetime="
+         "2026-01-01T00:00:00Z/..", headers=agency)
+    call("GET", "/ogc/collections/anomalies/items", headers={"X-API-Key": "not-a-key"})
+    call("GET", "/ogc/collections/anomalies/items?bbox=7,45,6,46")
+    call("GET", "/ogc/collections/anomalies/items?limit=0&datetime=then")
+    call("GET", "/ogc/collections/roads/items")
+    call("GET", f"/ogc/collections/anomalies/items/{anomaly_id}")
+    call("GET", f"/ogc/collections/anomalies/items/{lone_id}")
+    assert answers[-1].status_code == 404
+    call("GET", f"/ogc/collections/anomalies/items/{lone_id}", headers=agency)
+    call("GET", f"/ogc/collections/anomalies/items/{lone_id}", headers={"X-API-Key": "x"})
+    call("GET", f"/ogc/collections/anomalies/items/{anomaly_id}?f=text")
+    call("GET", "/ogc/collections/anomalies/items/abc")
+
+    # vector tiles: 200 (a tile with the anomalies, an agency's, an empty one), 401, 404, 422
+    call("GET", "/v1/tiles/anomalies/14/4685/8744.pbf")  # LIMA's tile
+    assert len(answers[-1].content) > 0
+    call("GET", "/v1/tiles/anomalies/14/4685/8744.pbf", headers=agency)
+    call("GET", "/v1/tiles/anomalies/14/0/0.pbf")
+    assert answers[-1].content == b""
+    call("GET", "/v1/tiles/anomalies/0/0/0.pbf", headers={"X-API-Key": "not-a-key"})
+    call("GET", "/v1/tiles/anomalies/2/4/0.pbf")
+    call("GET", "/v1/tiles/roads/0/0/0.pbf")
+    call("GET", "/v1/tiles/anomalies/0/0/zero.pbf")
+
     # a device's trips: listed (200, with a next link), 401, 422; deleted (204), 401, 404, 422
     call("GET", "/v1/trips?limit=1", headers=phone.headers)
     assert [link["rel"] for link in answers[-1].json()["links"]] == ["self", "next"]
@@ -353,14 +394,26 @@ def test_the_document_names_the_service_error_model(spec):
     assert "ValidationError" not in components
     assert components["ErrorOut"]["additionalProperties"] is False
     assert components["ErrorOut"]["properties"]["detail"]["type"] == "string"
+    ours, ogc = ({"$ref": f"#/components/schemas/{name}"} for name in ("ErrorOut",
+                                                                        "OGCException"))
     for template, operations in spec["paths"].items():
         for method, operation in operations.items():
             answers = operation["responses"]
             for status, answer in answers.items():
-                if int(status) >= 400:
-                    assert answer["content"] == {"application/json": {"schema": {
-                        "$ref": "#/components/schemas/ErrorOut"}}}, (method, template, status)
-            if operation.get("parameters") or operation.get("requestBody"):
+                if int(status) < 400:
+                    continue
+                schema = answer["content"]["application/json"]["schema"]
+                assert set(answer["content"]) == {"application/json"}, (template, status)
+                if not template.startswith("/ogc") or status in ("413", "500"):
+                    assert schema == ours, (method, template, status)
+                elif status == "400":  # a bad parameter, or the middleware's unknown Host
+                    assert schema["anyOf"] == [ogc, ours], (method, template, status)
+                else:  # the OGC API exception of the /ogc routes
+                    assert schema == ogc, (method, template, status)
+            if template.startswith("/ogc"):  # OGC API: a bad parameter is 400
+                assert "422" not in answers, (method, template)
+                assert "400" in answers, (method, template)
+            elif operation.get("parameters") or operation.get("requestBody"):
                 assert "422" in answers, (method, template)
             if operation.get("security"):
                 assert "WWW-Authenticate" in answers["401"]["headers"], (method, template)
