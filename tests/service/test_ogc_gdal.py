@@ -20,6 +20,7 @@ import pytest
 import uvicorn
 from sqlalchemy import insert
 
+from app.agencies.service import create_key
 from app.anomalies.models import Anomaly
 from app.main import create_app
 from app.simulator.halfcar import random_car
@@ -100,13 +101,16 @@ def fed(server, road):
             type="pothole", lat=float(lat), lon=float(lon), accuracy_m=3.0,
             detection_accuracy_m=3.0, height_m=-0.05, length_m=0.8, confidence=0.9,
             observations=1, devices=1, first_seen=seen, last_seen=seen).returning(Anomaly.id))
+        _row, key = create_key(session=s, name="gdal agency")
         s.commit()
-    return base, lone
+    return base, lone, key
 
 
-def _published(base: str, box: tuple[float, float, float, float]) -> list[dict]:
+def _published(base: str, box: tuple[float, float, float, float],
+               headers: dict | None = None) -> list[dict]:
+    """What /v1/anomalies shows in the box (to anyone; with an agency's key, everything)."""
     text = ",".join(f"{v:.7f}" for v in box)
-    r = httpx.get(f"{base}/v1/anomalies?bbox={text}&limit=10000")
+    r = httpx.get(f"{base}/v1/anomalies?bbox={text}&limit=10000", headers=headers)
     assert r.status_code == 200, r.text
     return r.json()["features"]
 
@@ -122,14 +126,14 @@ def _fids(listing: str) -> list[int]:
 
 
 def test_ogrinfo_lists_the_collections(fed):
-    base, _lone = fed
+    base, _lone, _key = fed
     out = ogrinfo("-so", f"OAPIF:{base}/ogc")
     assert re.findall(r"^\d+: (\S+)", out, re.M) == ["anomalies"], out
     assert "anomalies (title: Road anomalies) (Point)" in out
 
 
 def test_ogrinfo_counts_and_reads_the_published_anomalies(fed, road):
-    base, lone = fed
+    base, lone, _key = fed
     published = _published(base, _road_box(road))
     assert len(published) >= 2, published  # what the two cars both found
     summary = ogrinfo("-so", f"OAPIF:{base}/ogc", "anomalies")
@@ -145,7 +149,7 @@ def test_ogrinfo_counts_and_reads_the_published_anomalies(fed, road):
 
 
 def test_ogrinfo_spat_returns_exactly_the_features_in_the_box(fed, road):
-    base, lone = fed
+    base, lone, _key = fed
     published = sorted(_published(base, _road_box(road)),
                        key=lambda f: f["geometry"]["coordinates"][1])
     # the box holds the southern half of them (the road goes north), the lone one excluded
@@ -165,3 +169,12 @@ def test_ogrinfo_spat_returns_exactly_the_features_in_the_box(fed, road):
         assert box[1] <= float(lat) <= box[3]
     far = ogrinfo("-q", f"OAPIF:{base}/ogc", "anomalies", "-spat", "10", "10", "10.01", "10.01")
     assert _fids(far) == []
+
+
+def test_ogrinfo_with_an_agency_key_in_a_header_sees_the_unpublished_too(fed, road):
+    base, lone, key = fed
+    every = [f["id"] for f in _published(base, _road_box(road), {"X-API-Key": key})]
+    assert lone in every
+    out = ogrinfo("--config", "GDAL_HTTP_HEADERS", f"X-API-Key: {key}", "-q",
+                  f"OAPIF:{base}/ogc", "anomalies")
+    assert _fids(out) == every
