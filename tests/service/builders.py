@@ -5,8 +5,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from sqlalchemy import delete, insert
 
+from app.agencies.models import AgencyKey
+from app.agencies.service import create_key
 from app.anomalies.geo import M_PER_DEG_LAT
+from app.anomalies.models import Anomaly as AnomalyRow
 from app.engine.recording import Recording, make_recording
 from app.engine.results import (
     Anomaly,
@@ -81,3 +85,22 @@ def parked_recording(*, seconds: float = 20.0, fs: float = 100.0, seed: int = 0,
     return make_recording(t=t, xyz=xyz, gps_t=gps_t, lat=np.full(gps_t.size, lat),
                           lon=np.full(gps_t.size, lon), speed=np.zeros(gps_t.size),
                           accuracy=np.full(gps_t.size, 5.0))
+
+
+def replace_anomalies(client, rows) -> None:
+    """Every anomaly of the client's app replaced by ``rows`` (dicts of the columns, as the
+    merge stores them); each row is given its ``id``."""
+    with client.app.state.runtime.session_factory() as s:
+        s.execute(delete(AnomalyRow))
+        for row in rows:
+            row["id"] = s.scalar(insert(AnomalyRow).values(**row).returning(AnomalyRow.id))
+        s.commit()
+
+
+def agency_key_header(client, name: str) -> dict[str, str]:
+    """The X-API-Key header of a new agency key called ``name`` (made again if it exists)."""
+    with client.app.state.runtime.session_factory() as s:
+        s.execute(delete(AgencyKey).where(AgencyKey.name == name))
+        _key, key = create_key(session=s, name=name)
+        s.commit()
+    return {"X-API-Key": key}

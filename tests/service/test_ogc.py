@@ -12,11 +12,7 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
-from sqlalchemy import delete, insert
 
-from app.agencies.models import AgencyKey
-from app.agencies.service import create_key
-from app.anomalies.models import Anomaly
 from app.core.config import Settings
 from app.core.errors import InvalidInput
 from app.main import create_app
@@ -27,6 +23,8 @@ from app.ogc.service import (
     parse_datetime,
     public_interval,
 )
+
+from .builders import agency_key_header, replace_anomalies
 
 CONF = "http://www.opengis.net/spec/ogcapi-features-1/1.0/conf/"
 #: Nairobi: far from the other tests' roads.
@@ -105,21 +103,13 @@ def rows(client) -> list[dict]:
             "accuracy_m": 3.0, "detection_accuracy_m": 3.0, "height_m": 0.05, "length_m": 0.8,
             "confidence": 0.9, "observations": 2, "devices": 1 if i == 3 else 2,
             "first_seen": _at(1 + i), "last_seen": _at(2 + i, hour=23)})
-    with client.app.state.runtime.session_factory() as s:
-        s.execute(delete(Anomaly))
-        for row in wanted:
-            row["id"] = s.scalar(insert(Anomaly).values(**row).returning(Anomaly.id))
-        s.commit()
+    replace_anomalies(client, wanted)
     return wanted
 
 
 @pytest.fixture(scope="module")
 def agency(client) -> dict[str, str]:
-    with client.app.state.runtime.session_factory() as s:
-        s.execute(delete(AgencyKey).where(AgencyKey.name == "ogc agency"))
-        _key, key = create_key(session=s, name="ogc agency")
-        s.commit()
-    return {"X-API-Key": key}
+    return agency_key_header(client, "ogc agency")
 
 
 def _published(rows) -> list[dict]:

@@ -29,15 +29,13 @@ from schemathesis.checks import (
 from schemathesis.core.failures import Failure, FailureGroup
 from sqlalchemy import delete, insert, select
 
-from app.agencies.models import AgencyKey
-from app.agencies.service import create_key
 from app.anomalies.models import Anomaly
 from app.core.config import Settings
 from app.importers.native import from_recording
 from app.main import create_app
 from app.simulator import paper_recording, paper_road
 
-from .builders import parked_recording
+from .builders import agency_key_header, parked_recording
 from .phone import Phone
 
 #: What the answers are checked for: a status the route documents, its media type, its
@@ -93,11 +91,7 @@ def _anomalies(client) -> tuple[int, int]:
 
 def _an_agency_key(client) -> dict[str, str]:
     """The X-API-Key header of a new agency key."""
-    with client.app.state.runtime.session_factory() as s:
-        s.execute(delete(AgencyKey).where(AgencyKey.name == "openapi agency"))
-        _key, key = create_key(session=s, name="openapi agency")
-        s.commit()
-    return {"X-API-Key": key}
+    return agency_key_header(client, "openapi agency")
 
 
 @pytest.fixture(scope="module")

@@ -11,12 +11,12 @@ from datetime import UTC, datetime
 
 import mapbox_vector_tile
 import pytest
-from sqlalchemy import delete, insert, select
+from sqlalchemy import select
 
-from app.agencies.models import AgencyKey
-from app.agencies.service import create_key
 from app.anomalies.models import Anomaly
 from app.tiles.service import MAX_ZOOM, MVT_MEDIA_TYPE, TILE_EXTENT
+
+from .builders import agency_key_header, replace_anomalies
 
 #: Far from the other tests' roads: Reykjavik, where Web Mercator stretches the most of any
 #: test place (65 degrees north), so a wrong projection shows.
@@ -66,21 +66,13 @@ def rows(client) -> dict[str, dict]:
         "edge": {**base, "type": "speed_bump", "lat": lat + 1e-4, "lon": edge_lon,
                  "height_m": 0.06},
     }
-    with client.app.state.runtime.session_factory() as s:
-        s.execute(delete(Anomaly))
-        for row in wanted.values():
-            row["id"] = s.scalar(insert(Anomaly).values(**row).returning(Anomaly.id))
-        s.commit()
+    replace_anomalies(client, wanted.values())
     return wanted
 
 
 @pytest.fixture(scope="module")
 def agency(client) -> dict[str, str]:
-    with client.app.state.runtime.session_factory() as s:
-        s.execute(delete(AgencyKey).where(AgencyKey.name == "tiles agency"))
-        _key, key = create_key(session=s, name="tiles agency")
-        s.commit()
-    return {"X-API-Key": key}
+    return agency_key_header(client, "tiles agency")
 
 
 def get_tile(client, z: int, x: int, y: int, headers=None) -> dict:
