@@ -27,6 +27,7 @@ from app.core.runtime import Runtime
 from app.devices.endpoints import router as devices_router
 from app.importers.native import NativeTrip
 from app.ogc import endpoints as ogc
+from app.roughness.endpoints import router as roughness_router
 from app.run import job_runners, migrate
 from app.tiles.endpoints import router as tiles_router
 from app.trips.endpoints import router as trips_router
@@ -126,6 +127,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(trips_router)
     app.include_router(vehicles_router)
     app.include_router(anomalies_router)
+    app.include_router(roughness_router)
     app.include_router(ogc.router)
     app.include_router(tiles_router)
     install_docs(app)
