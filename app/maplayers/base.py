@@ -29,6 +29,8 @@ class Query:
     limit: int = 10
     offset: int = 0
     everything: bool = False
+    #: The features' geometry: "line" (the segment of road) or "point" (its centre).
+    geometry: str = "line"
 
 
 @dataclass(frozen=True)
@@ -46,13 +48,14 @@ class MapLayer:
 
     ``page(session, settings, query)``: one page of features (GeoJSON dicts) in id order and
     how many match in all; ``one(session, settings, feature_id, everything)``: a feature, or
-    None when it does not exist or the reader may not see it; ``extent(session, settings,
+    None when it does not exist or the reader may not see it (its geometry a line, or a
+    point); ``extent(session, settings,
     everything)``: None when the layer shows nothing to that reader.
 
     ``tile_select(settings, bbox, everything)`` is the SQL (PostGIS) of a vector tile's rows:
-    a column ``geom`` (geometry in EPSG:4326), a column ``fid`` (the feature's id) and one
-    column for each name of ``tile_properties``, valued as the GeoJSON feature's properties of
-    the same names (the tiles of SQLite take those from ``page``)."""
+    a column ``geom`` (the feature's geometry in EPSG:4326), ``fid`` (the feature's id) and
+    one column for each name of ``tile_properties``, valued as the GeoJSON feature's
+    properties of the same names (the tiles of SQLite take those from ``page``)."""
 
     id: str
     title: str
@@ -62,7 +65,7 @@ class MapLayer:
     #: The model of a feature's properties (documented in the OpenAPI).
     properties: type[BaseModel]
     page: Callable[[Session, Settings, Query], tuple[list[dict], int]]
-    one: Callable[[Session, Settings, int, bool], dict | None]
+    one: Callable[[Session, Settings, int, bool, str], dict | None]
     extent: Callable[[Session, Settings, bool], Extent | None]
     tile_select: Callable[[Settings, BBox, bool], Select]
     tile_properties: tuple[str, ...]

@@ -18,7 +18,9 @@ from fastapi.responses import JSONResponse, Response
 from fastapi.routing import APIRoute
 
 from app.agencies.deps import API_KEY_CHALLENGE, CurrentAgency
-from app.anomalies.endpoints import GeoJSONResponse
+from app.anomalies.endpoints import GEOMETRY_QUERY
+from app.anomalies.listing import GeoJSONResponse
+from app.anomalies.schemas import GeometryKind
 from app.core.deps import SessionDep, SettingsDep
 from app.core.errors import ErrorOut, ServiceError, describe_validation_errors
 from app.maplayers import Query as LayerQuery
@@ -106,7 +108,8 @@ _ANONYMOUS_TOO = {"security": [{}]}
 Format = Annotated[Literal["json"] | None, Query(
     description="The encoding: json (GeoJSON for features), the only one")]
 CollectionId = Annotated[str, Path(alias="collectionId", max_length=100,
-                                   description="anomalies")]
+                                   description="anomalies or roughness")]
+Geometry = Annotated[GeometryKind, GEOMETRY_QUERY]
 
 
 @router.get("", response_model=LandingPage, responses=_BAD_REQUEST,
@@ -161,6 +164,7 @@ def read_items(
         "time of a day matches what was seen that day")] = None,
     limit: Annotated[int, Query(ge=1, le=MAX_LIMIT)] = DEFAULT_LIMIT,
     offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
+    geometry: Geometry = "line",
     f: Format = None,
 ) -> GeoJSONResponse:
     """One page of the collection's features in id order, with numberMatched and the next
@@ -170,7 +174,7 @@ def read_items(
     start, end = (service.public_interval(*service.parse_datetime(datetime))
                   if datetime is not None else (None, None))
     query = LayerQuery(bbox=box, start=start, end=end, limit=limit, offset=offset,
-                       everything=agency is not None)
+                       everything=agency is not None, geometry=geometry)
     return GeoJSONResponse(service.items(request, settings, session, layer, query))
 
 
@@ -182,13 +186,14 @@ def read_item(
     request: Request, session: SessionDep, settings: SettingsDep, agency: CurrentAgency,
     collection_id: CollectionId,
     feature_id: Annotated[str, Path(alias="featureId", max_length=100)],
+    geometry: Geometry = "line",
     f: Format = None,
 ) -> GeoJSONResponse:
     """One feature by its id (404 for one the reader may not see, as for one that does not
     exist)."""
     layer = service.layer_or_404(collection_id)
     return GeoJSONResponse(service.item(request, settings, session, layer, feature_id,
-                                        everything=agency is not None))
+                                        everything=agency is not None, geometry=geometry))
 
 
 def document(schema: dict) -> None:

@@ -80,7 +80,8 @@ class OGCFeature(BaseModel):
     id: int
     geometry: OGCGeometry
     properties: dict[str, Any] = Field(
-        description="As GET /v1/anomalies shows them (AnomalyProperties) for the anomalies")
+        description="As GET /v1/anomalies shows them (AnomalyProperties) for the anomalies, "
+        "as GET /v1/roughness (RoughnessProperties) for the roughness")
     links: list[OGCLink] | None = Field(default=None, description="self and collection, when "
                                      "the feature is read on its own")
 

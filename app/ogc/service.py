@@ -9,7 +9,7 @@ from datetime import UTC, date, datetime, time, timedelta
 from fastapi import Request
 from sqlalchemy.orm import Session
 
-from app.anomalies.endpoints import GEOJSON, own_url
+from app.anomalies.listing import GEOJSON, own_url
 from app.anomalies.service import read_bbox
 from app.core.config import Settings
 from app.core.errors import InvalidInput, NotFound
@@ -196,12 +196,12 @@ def items(request: Request, settings: Settings, session: Session, layer: MapLaye
 
 
 def item(request: Request, settings: Settings, session: Session, layer: MapLayer,
-         feature_id: str, *, everything: bool) -> dict:
+         feature_id: str, *, everything: bool, geometry: str = "line") -> dict:
     """One feature; 404 for an id that is no whole number, a feature that does not exist,
     and one the reader may not see (not told apart)."""
     found = None
     if feature_id.isdigit() and len(feature_id) <= 18:
-        found = layer.one(session, settings, int(feature_id), everything)
+        found = layer.one(session, settings, int(feature_id), everything, geometry)
     if found is None:
         raise NotFound(f"The collection {layer.id!r} has no feature {feature_id!r}.",
                        field="featureId")

@@ -37,14 +37,16 @@ _TILE = {200: {"description": "The tile: Mapbox vector tile 2.1, one layer named
             openapi_extra={"security": [{}]})
 def read_tile(
     session: SessionDep, settings: SettingsDep, agency: CurrentAgency,
-    layer: Annotated[str, Path(max_length=100, description="anomalies")],
+    layer: Annotated[str, Path(max_length=100, description="anomalies or roughness")],
     z: Annotated[int, Path(ge=0, le=2**31)],
     x: Annotated[int, Path(ge=0, le=2**31)],
     y: Annotated[int, Path(ge=0, le=2**31)],
 ) -> MVTResponse:
     """One tile of a layer (XYZ scheme, Web Mercator: 0/0/0 is the world, y grows southwards),
-    for a URL template ``/v1/tiles/anomalies/{z}/{x}/{y}.pbf``. Anyone sees the published
-    features, an agency's X-API-Key all; the properties are the GeoJSON features'."""
+    for a URL template ``/v1/tiles/anomalies/{z}/{x}/{y}.pbf`` (or ``roughness``). Anyone
+    sees the published features, an agency's X-API-Key all; the geometries and properties
+    are the GeoJSON features' (a segment shorter than a tile unit: the point where it
+    starts)."""
     found = service.layer_or_404(layer)
     data = service.tile(session=session, settings=settings, layer=found, z=z, x=x, y=y,
                         everything=agency is not None)

@@ -88,15 +88,18 @@ def tile_bbox(z: int, x: int, y: int) -> BBox:
 
 def encode(layer: MapLayer, features: list[dict], z: int, x: int, y: int) -> bytes:
     """GeoJSON features as one layer of a vector tile, as ST_AsMVT would make it: in tile
-    units, cut at the tile's buffer, with the layer's tile properties (nulls left out)."""
+    units, cut at the tile's buffer, a line shorter than a tile unit the point where it starts,
+    with the layer's tile properties (nulls left out)."""
     envelope = tile_envelope(z, x, y)
     clip = tile_envelope(z, x, y, buffer=TILE_BUFFER)
     rows = []
     for f in features:
-        geometry = shapely.clip_by_rect(shapely.transform(shape(f["geometry"]), _projected),
-                                        *clip)
+        projected = shapely.transform(shape(f["geometry"]), _projected)
+        geometry = shapely.clip_by_rect(projected, *clip)
         if geometry.is_empty:
             continue
+        if geometry.geom_type == "LineString" and _collapses(geometry, envelope):
+            geometry = shapely.Point(projected.coords[0])  # as repository.postgis_tile
         props = {k: f["properties"][k] for k in layer.tile_properties
                  if f["properties"].get(k) is not None}
         rows.append({"geometry": geometry, "properties": props, "id": f["id"]})
@@ -105,6 +108,14 @@ def encode(layer: MapLayer, features: list[dict], z: int, x: int, y: int) -> byt
     return mapbox_vector_tile.encode(
         [{"name": layer.id, "features": rows}],
         default_options={"quantize_bounds": envelope, "extents": TILE_EXTENT})
+
+
+def _collapses(line, envelope: BBox) -> bool:
+    """Whether a line is shorter than a tile unit once in tile units (rounded to them)."""
+    min_x, min_y, max_x, max_y = envelope
+    units = np.round((np.asarray(line.coords) - [min_x, min_y])
+                     * [TILE_EXTENT / (max_x - min_x), TILE_EXTENT / (max_y - min_y)])
+    return bool(np.all(units == units[0]))
 
 
 def _projected(lonlat: np.ndarray) -> np.ndarray:

@@ -10,7 +10,6 @@ from sqlalchemy import delete, insert
 from app.agencies.models import AgencyKey
 from app.agencies.service import create_key
 from app.anomalies.geo import M_PER_DEG_LAT
-from app.anomalies.models import Anomaly as AnomalyRow
 from app.engine.recording import Recording, make_recording
 from app.engine.results import (
     Anomaly,
@@ -87,13 +86,14 @@ def parked_recording(*, seconds: float = 20.0, fs: float = 100.0, seed: int = 0,
                           accuracy=np.full(gps_t.size, 5.0))
 
 
-def replace_anomalies(client, rows) -> None:
-    """Every anomaly of the client's app replaced by ``rows`` (dicts of the columns, as the
-    merge stores them); each row is given its ``id``."""
+def replace_rows(client, model, rows) -> None:
+    """Every row of ``model``'s table (anomalies, roughness stretches) in the client's app
+    replaced by ``rows`` (dicts of the columns, as the merge stores them); each row is given
+    its ``id``."""
     with client.app.state.runtime.session_factory() as s:
-        s.execute(delete(AnomalyRow))
+        s.execute(delete(model))
         for row in rows:
-            row["id"] = s.scalar(insert(AnomalyRow).values(**row).returning(AnomalyRow.id))
+            row["id"] = s.scalar(insert(model).values(**row).returning(model.id))
         s.commit()
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
+from app.anomalies.models import Anomaly
 from app.core.config import Settings
 from app.core.errors import InvalidInput
 from app.main import create_app
@@ -23,8 +24,9 @@ from app.ogc.service import (
     parse_datetime,
     public_interval,
 )
+from app.roughness.models import RoughnessStretch
 
-from .builders import agency_key_header, replace_anomalies
+from .builders import agency_key_header, replace_rows
 
 CONF = "http://www.opengis.net/spec/ogcapi-features-1/1.0/conf/"
 #: Nairobi: far from the other tests' roads.
@@ -103,7 +105,24 @@ def rows(client) -> list[dict]:
             "accuracy_m": 3.0, "detection_accuracy_m": 3.0, "height_m": 0.05, "length_m": 0.8,
             "confidence": 0.9, "observations": 2, "devices": 1 if i == 3 else 2,
             "first_seen": _at(1 + i), "last_seen": _at(2 + i, hour=23)})
-    replace_anomalies(client, wanted)
+    replace_rows(client, Anomaly, wanted)
+    return wanted
+
+
+@pytest.fixture(scope="module")
+def stretches(client) -> list[dict]:
+    """Three 100 m stretches of road going north, one after the other, seen on February 10;
+    the last one by one device alone (not published)."""
+    step = 100 / 111_195.0  # 100 m of latitude (degrees)
+    wanted = []
+    for i in range(3):
+        lat0 = LAT + 0.01 + i * step
+        wanted.append({
+            "lat": lat0 + step / 2, "lon": LON, "start_lat": lat0, "start_lon": LON,
+            "end_lat": lat0 + step, "end_lon": LON, "heading_deg": 0.0, "length_m": 100.0,
+            "iri_m_per_km": 2.0 + i, "spread_m_per_km": 0.25, "observations": 3,
+            "devices": 1 if i == 2 else 2, "first_seen": _at(10), "last_seen": _at(10)})
+    replace_rows(client, RoughnessStretch, wanted)
     return wanted
 
 
@@ -160,14 +179,14 @@ def test_conformance_names_core_geojson_and_openapi(client):
 
 def test_the_collection_s_extent_is_that_of_what_the_reader_may_see(client, rows, agency):
     listed = client.get("/ogc/collections").json()
-    assert [c["id"] for c in listed["collections"]] == ["anomalies"]
+    assert [c["id"] for c in listed["collections"]] == ["anomalies", "roughness"]
     one = client.get("/ogc/collections/anomalies").json()
     assert one == listed["collections"][0]
     assert one["itemType"] == "feature"
     assert one["crs"] == ["http://www.opengis.net/def/crs/OGC/1.3/CRS84"]
     assert _rels(one)["items"]["href"] == "/ogc/collections/anomalies/items"
     assert _rels(one)["items"]["type"] == "application/geo+json"
-    shown = _published(rows)
+    shown = _published(rows)  # centres, starts and ends are one here
     assert one["extent"]["spatial"]["bbox"][0] == pytest.approx(
         [min(r["lon"] for r in shown), LAT, max(r["lon"] for r in shown), LAT])
     # public times are days: from the first day's midnight to the last day's end
@@ -238,7 +257,11 @@ def test_one_item_by_id(client, rows):
     body = r.json()
     assert body["id"] == row["id"]
     assert body["type"] == "Feature"
-    assert body["geometry"] == {"type": "Point", "coordinates": [row["lon"], row["lat"]]}
+    # a segment of road from start to end (these rows have no extent: both are the centre)
+    centre = [row["lon"], row["lat"]]
+    assert body["geometry"] == {"type": "LineString", "coordinates": [centre, centre]}
+    point = client.get(f"/ogc/collections/anomalies/items/{row['id']}?geometry=point").json()
+    assert point["geometry"] == {"type": "Point", "coordinates": centre}
     assert body["properties"]["first_seen"] == "2026-02-01"
     links = _rels(body)
     assert links["self"]["href"] == f"/ogc/collections/anomalies/items/{row['id']}"
@@ -249,7 +272,8 @@ def test_one_item_by_id(client, rows):
 
 @pytest.mark.parametrize(("url", "status", "code", "words"), [
     ("/ogc/collections/roads", 404, "NotFound", "no collection 'roads'"),
-    ("/ogc/collections/roads/items", 404, "NotFound", "the collections are anomalies"),
+    ("/ogc/collections/roads/items", 404, "NotFound",
+     "the collections are anomalies, roughness"),
     ("/ogc/collections/anomalies/items/987654321", 404, "NotFound", "no feature '987654321'"),
     ("/ogc/collections/anomalies/items/abc", 404, "NotFound", "no feature 'abc'"),
     ("/ogc/collections/anomalies/items/" + "9" * 30, 404, "NotFound", "no feature"),
@@ -303,3 +327,34 @@ def test_links_start_with_the_public_base_url_never_the_host_header():
             hrefs += [link["href"] for link in page["links"]]
     assert all(h.startswith("https://roads.example.org/pavetrace/") for h in hrefs), hrefs
     assert "https://roads.example.org/pavetrace/ogc/collections/anomalies/items?limit=1" in hrefs
+
+
+def test_the_roughness_collection_serves_the_published_stretches(client, stretches, agency):
+    one = client.get("/ogc/collections/roughness").json()
+    assert one["id"] == "roughness"
+    assert one["extent"]["spatial"]["bbox"][0] == pytest.approx(
+        [LON, stretches[0]["start_lat"], LON, stretches[1]["end_lat"]])
+    assert one["extent"]["temporal"]["interval"] == [["2026-02-10T00:00:00Z",
+                                                      "2026-02-10T23:59:59Z"]]
+    features, _ = _items(client, "/ogc/collections/roughness/items?limit=1")
+    assert [f["id"] for f in features] == [r["id"] for r in stretches[:2]]
+    first = features[0]
+    assert first["geometry"]["type"] == "LineString"
+    (lon0, lat0), (lon1, lat1) = first["geometry"]["coordinates"]
+    assert [lon0, lat0, lon1, lat1] == pytest.approx(
+        [LON, stretches[0]["start_lat"], LON, stretches[0]["end_lat"]], abs=1e-8)
+    assert first["properties"]["iri_m_per_km"] == 2.0
+    assert first == client.get(f"/v1/roughness/{first['id']}").json()
+    # a box that meets the second stretch's segment only
+    mid = (stretches[1]["start_lat"] + stretches[1]["end_lat"]) / 2
+    box = f"{LON - 1e-4},{mid - 1e-5},{LON + 1e-4},{mid + 1e-5}"
+    inside, _ = _items(client, f"/ogc/collections/roughness/items?bbox={box}")
+    assert [f["id"] for f in inside] == [stretches[1]["id"]]
+    seen, _ = _items(client, "/ogc/collections/roughness/items?datetime=2026-02-11/..")
+    assert seen == []
+    every, _ = _items(client, "/ogc/collections/roughness/items", headers=agency)
+    assert [f["id"] for f in every] == [r["id"] for r in stretches]
+    lone = stretches[2]["id"]
+    assert client.get(f"/ogc/collections/roughness/items/{lone}").status_code == 404
+    assert client.get(f"/ogc/collections/roughness/items/{lone}",
+                      headers=agency).status_code == 200

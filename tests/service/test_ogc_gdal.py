@@ -107,10 +107,13 @@ def fed(server, road):
 
 
 def _published(base: str, box: tuple[float, float, float, float],
-               headers: dict | None = None) -> list[dict]:
-    """What /v1/anomalies shows in the box (to anyone; with an agency's key, everything)."""
+               headers: dict | None = None, layer: str = "anomalies",
+               geometry: str = "line") -> list[dict]:
+    """What /v1/anomalies (or /v1/roughness) shows in the box (to anyone; with an agency's
+    key, everything)."""
     text = ",".join(f"{v:.7f}" for v in box)
-    r = httpx.get(f"{base}/v1/anomalies?bbox={text}&limit=10000", headers=headers)
+    r = httpx.get(f"{base}/v1/{layer}?bbox={text}&limit=10000&geometry={geometry}",
+                  headers=headers)
     assert r.status_code == 200, r.text
     return r.json()["features"]
 
@@ -121,15 +124,16 @@ def _road_box(road, pad_deg: float = 0.002) -> tuple[float, float, float, float]
             float(lon.max() + pad_deg), float(lat.max() + pad_deg))
 
 
-def _fids(listing: str) -> list[int]:
-    return [int(n) for n in re.findall(r"^OGRFeature\(anomalies\):(\d+)$", listing, re.M)]
+def _fids(listing: str, layer: str = "anomalies") -> list[int]:
+    return [int(n) for n in re.findall(rf"^OGRFeature\({layer}\):(\d+)$", listing, re.M)]
 
 
 def test_ogrinfo_lists_the_collections(fed):
     base, _lone, _key = fed
     out = ogrinfo("-so", f"OAPIF:{base}/ogc")
-    assert re.findall(r"^\d+: (\S+)", out, re.M) == ["anomalies"], out
-    assert "anomalies (title: Road anomalies) (Point)" in out
+    assert re.findall(r"^\d+: (\S+)", out, re.M) == ["anomalies", "roughness"], out
+    assert "anomalies (title: Road anomalies) (Line String)" in out
+    assert "roughness (title: Road roughness (IRI)) (Line String)" in out
 
 
 def test_ogrinfo_counts_and_reads_the_published_anomalies(fed, road):
@@ -138,7 +142,7 @@ def test_ogrinfo_counts_and_reads_the_published_anomalies(fed, road):
     assert len(published) >= 2, published  # what the two cars both found
     summary = ogrinfo("-so", f"OAPIF:{base}/ogc", "anomalies")
     assert f"Feature Count: {len(published)}" in summary, summary
-    assert "Geometry: Point" in summary
+    assert "Geometry: Line String" in summary
     for field in ("type: String", "height_m: Real", "observations: Integer",
                   "first_seen: Date"):
         assert field in summary, summary
@@ -150,7 +154,7 @@ def test_ogrinfo_counts_and_reads_the_published_anomalies(fed, road):
 
 def test_ogrinfo_spat_returns_exactly_the_features_in_the_box(fed, road):
     base, lone, _key = fed
-    published = sorted(_published(base, _road_box(road)),
+    published = sorted(_published(base, _road_box(road), geometry="point"),
                        key=lambda f: f["geometry"]["coordinates"][1])
     # the box holds the southern half of them (the road goes north), the lone one excluded
     cut = len(published) // 2
@@ -162,11 +166,14 @@ def test_ogrinfo_spat_returns_exactly_the_features_in_the_box(fed, road):
     assert inside == {f["id"] for f in published[:cut]}
     out = ogrinfo("-q", f"OAPIF:{base}/ogc", "anomalies", "-spat", *(f"{v:.7f}" for v in box))
     assert sorted(_fids(out)) == sorted(inside), out
-    positions = re.findall(r"POINT \(([-\d.]+) ([-\d.]+)\)", out)
-    assert len(positions) == len(inside)
-    for lon, lat in positions:
-        assert box[0] <= float(lon) <= box[2]
-        assert box[1] <= float(lat) <= box[3]
+    lines = re.findall(r"LINESTRING \(([-\d.]+) ([-\d.]+),([-\d.]+) ([-\d.]+)\)", out)
+    assert len(lines) == len(inside)
+    for line in lines:  # each segment meets the box
+        lon0, lat0, lon1, lat1 = map(float, line)
+        assert min(lon0, lon1) <= box[2]
+        assert max(lon0, lon1) >= box[0]
+        assert min(lat0, lat1) <= box[3]
+        assert max(lat0, lat1) >= box[1]
     far = ogrinfo("-q", f"OAPIF:{base}/ogc", "anomalies", "-spat", "10", "10", "10.01", "10.01")
     assert _fids(far) == []
 
@@ -178,3 +185,14 @@ def test_ogrinfo_with_an_agency_key_in_a_header_sees_the_unpublished_too(fed, ro
     out = ogrinfo("--config", "GDAL_HTTP_HEADERS", f"X-API-Key: {key}", "-q",
                   f"OAPIF:{base}/ogc", "anomalies")
     assert _fids(out) == every
+
+
+def test_ogrinfo_reads_the_roughness_of_the_road(fed, road):
+    base, _lone, _key = fed
+    box = _road_box(road)
+    stretches = _published(base, box, layer="roughness")
+    assert stretches, "the two cars' trips published no stretch of road"
+    out = ogrinfo("-q", f"OAPIF:{base}/ogc", "roughness", "-spat", *(f"{v:.7f}" for v in box))
+    assert _fids(out, "roughness") == [f["id"] for f in stretches]
+    iri = [float(v) for v in re.findall(r"iri_m_per_km \(Real\) = ([\d.]+)", out)]
+    assert iri == [f["properties"]["iri_m_per_km"] for f in stretches]

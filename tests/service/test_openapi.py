@@ -257,6 +257,7 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
     call("GET", "/ogc/collections/anomalies/items?bbox=7,45,6,46")
     call("GET", "/ogc/collections/anomalies/items?limit=0&datetime=then")
     call("GET", "/ogc/collections/roads/items")
+    call("GET", "/ogc/collections/roughness/items?limit=1&geometry=point")
     call("GET", f"/ogc/collections/anomalies/items/{anomaly_id}")
     call("GET", f"/ogc/collections/anomalies/items/{lone_id}")
     assert answers[-1].status_code == 404
@@ -271,6 +272,7 @@ def run(client, tmp_path_factory) -> list[httpx.Response]:
     call("GET", "/v1/tiles/anomalies/14/4685/8744.pbf", headers=agency)
     call("GET", "/v1/tiles/anomalies/14/0/0.pbf")
     assert answers[-1].content == b""
+    call("GET", "/v1/tiles/roughness/0/0/0.pbf")
     call("GET", "/v1/tiles/anomalies/0/0/0.pbf", headers={"X-API-Key": "not-a-key"})
     call("GET", "/v1/tiles/anomalies/2/4/0.pbf")
     call("GET", "/v1/tiles/roads/0/0/0.pbf")

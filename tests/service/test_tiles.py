@@ -11,12 +11,13 @@ from datetime import UTC, datetime
 
 import mapbox_vector_tile
 import pytest
-from sqlalchemy import select
+from sqlalchemy import insert, select
 
 from app.anomalies.models import Anomaly
+from app.roughness.models import RoughnessStretch
 from app.tiles.service import MAX_ZOOM, MVT_MEDIA_TYPE, TILE_EXTENT
 
-from .builders import agency_key_header, replace_anomalies
+from .builders import agency_key_header, replace_rows
 
 #: Far from the other tests' roads: Reykjavik, where Web Mercator stretches the most of any
 #: test place (65 degrees north), so a wrong projection shows.
@@ -66,7 +67,7 @@ def rows(client) -> dict[str, dict]:
         "edge": {**base, "type": "speed_bump", "lat": lat + 1e-4, "lon": edge_lon,
                  "height_m": 0.06},
     }
-    replace_anomalies(client, wanted.values())
+    replace_rows(client, Anomaly, wanted.values())
     return wanted
 
 
@@ -75,12 +76,45 @@ def agency(client) -> dict[str, str]:
     return agency_key_header(client, "tiles agency")
 
 
-def get_tile(client, z: int, x: int, y: int, headers=None) -> dict:
-    r = client.get(f"/v1/tiles/anomalies/{z}/{x}/{y}.pbf", headers=headers)
+#: 100 m of latitude (degrees).
+STEP_100_M = 100 / 111_195.0
+
+
+@pytest.fixture(scope="module")
+def segments(client, rows) -> dict[str, dict]:
+    """A published stretch of road, 100 m north from PLACE + 1 km, and a pothole 20 m long on
+    it (rows with their extent, as the merges store them)."""
+    lat0, lon = PLACE[0] + 10 * STEP_100_M, PLACE[1]
+    seen = {"first_seen": SEEN, "last_seen": SEEN, "observations": 2, "devices": 2}
+    stretch = {"lat": lat0 + STEP_100_M / 2, "lon": lon, "start_lat": lat0, "start_lon": lon,
+               "end_lat": lat0 + STEP_100_M, "end_lon": lon, "heading_deg": 0.0,
+               "length_m": 100.0, "iri_m_per_km": 3.456, "spread_m_per_km": 0.5, **seen}
+    replace_rows(client, RoughnessStretch, [stretch])
+    long = {"type": "pothole", "lat": lat0 + STEP_100_M / 10, "lon": lon, "start_lat": lat0,
+            "start_lon": lon, "end_lat": lat0 + STEP_100_M / 5, "end_lon": lon,
+            "heading_deg": 0.0, "accuracy_m": 3.0, "detection_accuracy_m": 3.0,
+            "height_m": -0.05, "length_m": 20.0, "confidence": 0.9, **seen}
+    with client.app.state.runtime.session_factory() as s:
+        long["id"] = s.scalar(insert(Anomaly).values(**long).returning(Anomaly.id))
+        s.commit()
+    return {"stretch": stretch, "long": long}
+
+
+def get_tile(client, z: int, x: int, y: int, headers=None, layer: str = "anomalies") -> dict:
+    r = client.get(f"/v1/tiles/{layer}/{z}/{x}/{y}.pbf", headers=headers)
     assert r.status_code == 200, r.text
     assert r.headers["content-type"] == MVT_MEDIA_TYPE
     decoded = mapbox_vector_tile.decode(r.content, default_options={"y_coord_down": True})
-    return {f["id"]: f for f in decoded.get("anomalies", {}).get("features", [])}
+    assert set(decoded) <= {layer}
+    return {f["id"]: f for f in decoded.get(layer, {}).get("features", [])}
+
+
+def _line_in_tile(row: dict, z: int) -> tuple[int, int, list[float]]:
+    """The tile holding a row's segment, and its start and end pixels there."""
+    x, y, sx, sy = where(row["start_lat"], row["start_lon"], z)
+    ex_tile, ey_tile, ex, ey = where(row["end_lat"], row["end_lon"], z)
+    assert (ex_tile, ey_tile) == (x, y), "the test's segment crosses a tile's edge"
+    return x, y, [sx, sy, ex, ey]
 
 
 @pytest.mark.parametrize("z", [12, 16, 20])
@@ -138,16 +172,45 @@ def test_a_tile_with_nothing_is_a_valid_empty_tile(client, rows):
     assert mapbox_vector_tile.decode(r.content) == {}
 
 
-def test_the_world_tile_holds_them_all(client, rows):
+def test_a_roughness_stretch_is_its_line_from_start_to_end(client, segments):
+    row = segments["stretch"]
+    x, y, pixels = _line_in_tile(row, 14)
+    got = get_tile(client, 14, x, y, layer="roughness")[row["id"]]
+    assert got["geometry"]["type"] == "LineString"
+    (sx, sy), (ex, ey) = got["geometry"]["coordinates"]
+    assert [sx, sy, ex, ey] == pytest.approx(pixels, abs=1.0)
+    assert sy > ey  # drawn northwards: tile y grows southwards
+    geojson = client.get(f"/v1/roughness/{row['id']}").json()["properties"]
+    assert got["properties"] == geojson
+    assert got["properties"]["iri_m_per_km"] == 3.456
+
+
+def test_a_segment_is_a_line_until_it_is_shorter_than_a_tile_unit(client, segments):
+    row = segments["long"]
+    x, y, pixels = _line_in_tile(row, 19)
+    got = get_tile(client, 19, x, y)[row["id"]]["geometry"]
+    assert got["type"] == "LineString"
+    (sx, sy), (ex, ey) = got["coordinates"]
+    assert [sx, sy, ex, ey] == pytest.approx(pixels, abs=1.0)
+    # at zoom 6 a tile unit is about 4 km: the 20 m pothole is a point where it starts
+    x, y, pixels = _line_in_tile(row, 6)
+    got = get_tile(client, 6, x, y)[row["id"]]["geometry"]
+    assert got["type"] == "Point"
+    assert got["coordinates"] == pytest.approx(pixels[:2], abs=1.0)
+
+
+def test_the_world_tile_holds_them_all(client, rows, segments):
     features = get_tile(client, 0, 0, 0)
-    assert set(features) == {rows[n]["id"] for n in ("bump", "pothole", "edge")}
+    assert set(features) == {rows[n]["id"] for n in ("bump", "pothole", "edge")} | {
+        segments["long"]["id"]}
+    assert set(get_tile(client, 0, 0, 0, layer="roughness")) == {segments["stretch"]["id"]}
 
 
 @pytest.mark.parametrize(("url", "status", "words"), [
     (f"/v1/tiles/anomalies/{MAX_ZOOM + 1}/0/0.pbf", 404, f"from 0 to {MAX_ZOOM}"),
     ("/v1/tiles/anomalies/2/4/0.pbf", 404, "x and y go from 0 to 3"),
     ("/v1/tiles/anomalies/2/0/4.pbf", 404, "x and y go from 0 to 3"),
-    ("/v1/tiles/potholes/2/0/0.pbf", 404, "the layers are anomalies"),
+    ("/v1/tiles/potholes/2/0/0.pbf", 404, "the layers are anomalies, roughness"),
     ("/v1/tiles/anomalies/-1/0/0.pbf", 422, "z"),
     ("/v1/tiles/anomalies/1/a/0.pbf", 422, "x"),
 ])
@@ -157,8 +220,8 @@ def test_tiles_that_do_not_exist_are_refused_with_a_sentence(client, url, status
     assert words in r.json()["detail"]
 
 
-def test_the_rows_are_those_of_the_database(client, rows):
+def test_the_rows_are_those_of_the_database(client, rows, segments):
     """The fixture's rows are the database's: nothing else lies in these tiles."""
     with client.app.state.runtime.session_factory() as s:
         ids = set(s.scalars(select(Anomaly.id)))
-    assert ids == {r["id"] for r in rows.values()}
+    assert ids == {r["id"] for r in rows.values()} | {segments["long"]["id"]}
