@@ -60,9 +60,7 @@ class MapLayer:
     id: str
     title: str
     description: str
-    #: The GeoJSON geometry type of its features.
-    geometry_type: str
-    #: The model of a feature's properties (documented in the OpenAPI).
+    #: The model of a feature's properties (the OpenAPI document of /ogc describes them).
     properties: type[BaseModel]
     page: Callable[[Session, Settings, Query], tuple[list[dict], int]]
     one: Callable[[Session, Settings, int, bool, str], dict | None]

@@ -79,7 +79,6 @@ def segment_layer(
             table.geom.label("geom"), model.id.label("fid"),
             *(column.label(name) for name, column in columns.items()))
 
-    return MapLayer(id=id, title=title, description=description, geometry_type="LineString",
-                    properties=properties, page=page, one=one, extent=extent,
-                    tile_select=tile_select,
+    return MapLayer(id=id, title=title, description=description, properties=properties,
+                    page=page, one=one, extent=extent, tile_select=tile_select,
                     tile_properties=tuple(tile_columns(model)))

@@ -3,9 +3,13 @@ and its exception, as the OpenAPI document describes them."""
 
 from __future__ import annotations
 
+import operator
+from functools import reduce
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
+
+from app.maplayers import LAYERS
 
 #: The coordinate reference system of every geometry: WGS 84 longitude, latitude.
 CRS84 = "http://www.opengis.net/def/crs/OGC/1.3/CRS84"
@@ -75,11 +79,15 @@ class OGCGeometry(BaseModel):
     coordinates: list[Any] = Field(description="[longitude, latitude] positions (WGS 84)")
 
 
+#: The properties of a feature of any collection (AnomalyProperties, RoughnessProperties).
+LayerProperties = reduce(operator.or_, (layer.properties for layer in LAYERS.values()))
+
+
 class OGCFeature(BaseModel):
     type: Literal["Feature"] = "Feature"
     id: int
     geometry: OGCGeometry
-    properties: dict[str, Any] = Field(
+    properties: LayerProperties = Field(
         description="As GET /v1/anomalies shows them (AnomalyProperties) for the anomalies, "
         "as GET /v1/roughness (RoughnessProperties) for the roughness")
     links: list[OGCLink] | None = Field(default=None, description="self and collection, when "
