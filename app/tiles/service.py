@@ -8,7 +8,6 @@ import math
 import mapbox_vector_tile
 import numpy as np
 import shapely
-from shapely.geometry import shape
 from sqlalchemy.orm import Session
 
 from app.core.config import Settings
@@ -87,35 +86,67 @@ def tile_bbox(z: int, x: int, y: int) -> BBox:
 
 
 def encode(layer: MapLayer, features: list[dict], z: int, x: int, y: int) -> bytes:
-    """GeoJSON features as one layer of a vector tile, as ST_AsMVT would make it: in tile
-    units, cut at the tile's buffer, a line shorter than a tile unit the point where it starts,
-    with the layer's tile properties (nulls left out)."""
-    envelope = tile_envelope(z, x, y)
-    clip = tile_envelope(z, x, y, buffer=TILE_BUFFER)
+    """GeoJSON features (Points and LineStrings) as one layer of a vector tile, as ST_AsMVT
+    makes it: in tile units, cut at the tile's buffer, a line shorter than a tile unit the
+    point where it starts, with the layer's tile properties (nulls left out).
+
+    Every position is projected and put in tile units at once (numpy); only a line that
+    leaves the buffer is cut one by one (shapely)."""
+    if not features:
+        return b""
+    geometries = [f["geometry"] for f in features]
+    parts = [[g["coordinates"]] if g["type"] == "Point" else g["coordinates"]
+             for g in geometries]
+    lengths = np.array([len(p) for p in parts])
+    units = _tile_units(np.array([c for p in parts for c in p], dtype=float), z, x, y)
+    low, high = -TILE_BUFFER, TILE_EXTENT + TILE_BUFFER
     rows = []
-    for f in features:
-        projected = shapely.transform(shape(f["geometry"]), _projected)
-        geometry = shapely.clip_by_rect(projected, *clip)
-        if geometry.is_empty:
+    for f, g, coords in zip(features, geometries, np.split(units, np.cumsum(lengths)[:-1]),
+                            strict=True):
+        geometry = _in_tile(g["type"], coords, low, high)
+        if geometry is None:
             continue
-        if geometry.geom_type == "LineString" and _collapses(geometry, envelope):
-            geometry = shapely.Point(projected.coords[0])  # as repository.postgis_tile
         props = {k: f["properties"][k] for k in layer.tile_properties
                  if f["properties"].get(k) is not None}
         rows.append({"geometry": geometry, "properties": props, "id": f["id"]})
     if not rows:
         return b""
-    return mapbox_vector_tile.encode(
-        [{"name": layer.id, "features": rows}],
-        default_options={"quantize_bounds": envelope, "extents": TILE_EXTENT})
+    return mapbox_vector_tile.encode([{"name": layer.id, "features": rows}],
+                                     default_options={"extents": TILE_EXTENT})
 
 
-def _collapses(line, envelope: BBox) -> bool:
-    """Whether a line is shorter than a tile unit once in tile units (rounded to them)."""
-    min_x, min_y, max_x, max_y = envelope
-    units = np.round((np.asarray(line.coords) - [min_x, min_y])
-                     * [TILE_EXTENT / (max_x - min_x), TILE_EXTENT / (max_y - min_y)])
-    return bool(np.all(units == units[0]))
+def _tile_units(lonlat: np.ndarray, z: int, x: int, y: int) -> np.ndarray:
+    """Positions in the tile's units, y upwards (0 at its bottom edge, TILE_EXTENT at its
+    top: the encoder turns them downwards), not yet rounded."""
+    min_x, min_y, max_x, _max_y = tile_envelope(z, x, y)
+    return (_projected(lonlat) - [min_x, min_y]) * (TILE_EXTENT / (max_x - min_x))
+
+
+def _in_tile(kind: str, coords: np.ndarray, low: float, high: float):
+    """A feature's geometry in the tile (its coordinates in tile units), or None when none of
+    it is within the buffer: a Point, a LineString cut at the buffer, or, for a line that is
+    shorter than a tile unit once rounded, the point where it starts (ST_AsMVTGeom drops
+    such a line; app/tiles/repository.py takes its start)."""
+    inside = bool(np.all((coords >= low) & (coords <= high)))
+    if kind == "LineString":
+        line = coords if inside else _cut(coords, low, high)
+        if line is not None:
+            rounded = np.round(line)
+            if not np.all(rounded == rounded[0]):
+                return shapely.linestrings(rounded)
+        coords = coords[:1]
+        inside = bool(np.all((coords >= low) & (coords <= high)))
+    return shapely.points(np.round(coords[0])) if inside else None
+
+
+def _cut(coords: np.ndarray, low: float, high: float) -> np.ndarray | None:
+    """The part of a line within the square [low, high]^2 (its first, when several)."""
+    cut = shapely.clip_by_rect(shapely.linestrings(coords), low, low, high, high)
+    if cut.is_empty:
+        return None
+    if cut.geom_type == "MultiLineString":
+        cut = cut.geoms[0]
+    return np.asarray(cut.coords) if cut.geom_type == "LineString" else None
 
 
 def _projected(lonlat: np.ndarray) -> np.ndarray:
