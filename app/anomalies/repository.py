@@ -22,7 +22,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import Session
 
-from app.anomalies.models import Anomaly, Detection
+from app.anomalies.models import Anomaly, AnomalyMiss, Detection
 
 #: SQLite's R*Tree (made by the migrations, kept by triggers) holds each segment's box as
 #: 32-bit integers of 1e-7 degree (``rtree_i32``): exact at about 1 cm, so it can answer a box
@@ -219,11 +219,19 @@ def detections_of_trip(session: Session, trip_id: str) -> Sequence[Detection]:
     return session.scalars(select(Detection).where(Detection.trip_id == trip_id)).all()
 
 
+def misses_of(session: Session, anomaly_id: int) -> Sequence[AnomalyMiss]:
+    return session.scalars(select(AnomalyMiss).where(AnomalyMiss.anomaly_id == anomaly_id)).all()
+
+
+def misses_of_trip(session: Session, trip_id: str) -> Sequence[AnomalyMiss]:
+    return session.scalars(select(AnomalyMiss).where(AnomalyMiss.trip_id == trip_id)).all()
+
+
 def extent(session: Session, *, min_devices: int | None = None,
-           layer: Layer = ANOMALIES) -> tuple | None:
+           statuses: tuple[str, ...] | None = None, layer: Layer = ANOMALIES) -> tuple | None:
     """``(min_lon, min_lat, max_lon, max_lat, first_seen, last_seen)`` of the layer's features
-    (their centres, starts and ends) seen by at least ``min_devices`` devices (all without),
-    None when there is none."""
+    (their centres, starts and ends) seen by at least ``min_devices`` devices (all without)
+    and of one of ``statuses`` (any without), None when there is none."""
     m = layer.model
     lons, lats = (m.lon, m.start_lon, m.end_lon), (m.lat, m.start_lat, m.end_lat)
     stmt = select(*(func.min(c) for c in lons), *(func.min(c) for c in lats),
@@ -231,6 +239,8 @@ def extent(session: Session, *, min_devices: int | None = None,
                   func.min(m.first_seen), func.max(m.last_seen))
     if min_devices is not None:
         stmt = stmt.where(m.devices >= min_devices)
+    if statuses is not None:
+        stmt = stmt.where(m.status.in_(statuses))
     row = session.execute(stmt).one()
     if row[0] is None:
         return None
