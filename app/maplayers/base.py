@@ -31,6 +31,9 @@ class Query:
     everything: bool = False
     #: The features' geometry: "line" (the segment of road) or "point" (its centre).
     geometry: str = "line"
+    #: The status asked for (``StatusQuery`` of app/anomalies: current, all or one), for a
+    #: layer whose features have one; None: the layer's default (current).
+    status: str | None = None
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from app.anomalies import repository
 from app.anomalies.schemas import public_day
 from app.anomalies.service import publish_floor
 from app.core.config import Settings
-from app.core.errors import NotFound
+from app.core.errors import InvalidInput, NotFound
 from app.maplayers.base import WORLD, BBox, Extent, MapLayer, Query
 
 
@@ -39,20 +39,32 @@ def segment_layer(
     table: repository.Layer, feature: Callable[[object, str], dict],
     get: Callable[..., object], properties: type[BaseModel],
     tile_columns: Callable[[type], dict[str, ColumnElement]],
+    statuses_for: Callable[[str], tuple[str, ...] | None] | None = None,
 ) -> MapLayer:
     """The descriptor of a layer of segments. ``feature(row, kind)`` is its GeoJSON feature
     (as its /v1 route answers it); ``get(session=, <id>=, min_devices=)`` the row or NotFound;
-    ``tile_columns(model)`` the SQL of each tile property, by name."""
+    ``tile_columns(model)`` the SQL of each tile property, by name; ``statuses_for(status)``,
+    for a layer whose features have a status, the statuses a ``status`` parameter means
+    (``current``, the default, leaves the repaired out as its /v1 route does)."""
     model = table.model
 
     def floor(settings: Settings, everything: bool) -> int | None:
         return None if everything else publish_floor(settings)
 
+    def statuses(status: str | None) -> tuple[str, ...] | None:
+        if statuses_for is None:
+            if status is not None:
+                raise InvalidInput(f"The {id} collection's features have no status; leave "
+                                   "status out.", field="status")
+            return None
+        return statuses_for(status or "current")
+
     def page(session: Session, settings: Settings, query: Query) -> tuple[list[dict], int]:
         seen = None if query.start is None and query.end is None else (query.start, query.end)
         rows, matched = repository.find_in_bbox(
             session, query.bbox or WORLD, limit=query.limit, offset=query.offset, layer=table,
-            min_devices=floor(settings, query.everything), seen=seen)
+            min_devices=floor(settings, query.everything), statuses=statuses(query.status),
+            seen=seen)
         return [feature(r, query.geometry) for r in rows], matched
 
     def one(session: Session, settings: Settings, feature_id: int, everything: bool,
@@ -64,7 +76,7 @@ def segment_layer(
 
     def extent(session: Session, settings: Settings, everything: bool) -> Extent | None:
         found = repository.extent(session, min_devices=floor(settings, everything),
-                                  layer=table)
+                                  statuses=statuses(None), layer=table)
         if found is None:
             return None
         min_lon, min_lat, max_lon, max_lat, first, last = found
@@ -73,7 +85,8 @@ def segment_layer(
 
     def tile_select(settings: Settings, bbox: BBox, everything: bool) -> Select:
         stmt = repository.bbox_select("postgresql", bbox, layer=table,
-                                      min_devices=floor(settings, everything))
+                                      min_devices=floor(settings, everything),
+                                      statuses=statuses(None))
         columns = tile_columns(model)
         return stmt.with_only_columns(
             table.geom.label("geom"), model.id.label("fid"),

@@ -20,7 +20,7 @@ from fastapi.routing import APIRoute
 from app.agencies.deps import API_KEY_CHALLENGE, CurrentAgency
 from app.anomalies.endpoints import GEOMETRY_QUERY
 from app.anomalies.listing import GeoJSONResponse
-from app.anomalies.schemas import GeometryKind
+from app.anomalies.schemas import GeometryKind, StatusQuery
 from app.core.deps import SessionDep, SettingsDep
 from app.core.errors import ErrorOut, ServiceError, describe_validation_errors
 from app.maplayers import Query as LayerQuery
@@ -165,6 +165,10 @@ def read_items(
     limit: Annotated[int, Query(ge=1, le=MAX_LIMIT)] = DEFAULT_LIMIT,
     offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
     geometry: Geometry = "line",
+    status: Annotated[StatusQuery | None, Query(
+        description="anomalies: current (the default: active and possibly_repaired), all, or "
+        "one status; the repaired are left out unless asked for. Other collections have "
+        "none")] = None,
     f: Format = None,
 ) -> GeoJSONResponse:
     """One page of the collection's features in id order, with numberMatched and the next
@@ -174,7 +178,7 @@ def read_items(
     start, end = (service.public_interval(*service.parse_datetime(datetime))
                   if datetime is not None else (None, None))
     query = LayerQuery(bbox=box, start=start, end=end, limit=limit, offset=offset,
-                       everything=agency is not None, geometry=geometry)
+                       everything=agency is not None, geometry=geometry, status=status)
     return GeoJSONResponse(service.items(request, settings, session, layer, query))
 
 

@@ -96,15 +96,16 @@ def client(stack_client):
 
 @pytest.fixture(scope="module")
 def rows(client) -> list[dict]:
-    """Seven anomalies in a row going east, seen on different days; the one with index 3 by
-    one device alone (not published)."""
+    """Eight anomalies in a row going east, seen on different days; the one with index 3 by
+    one device alone (not published), the last one repaired (left out unless asked for)."""
     wanted = []
-    for i in range(7):
+    for i in range(8):
         wanted.append({
             "type": "pothole" if i % 2 else "speed_bump", "lat": LAT, "lon": LON + i * 1e-3,
             "accuracy_m": 3.0, "detection_accuracy_m": 3.0, "height_m": 0.05, "length_m": 0.8,
             "confidence": 0.9, "observations": 2, "devices": 1 if i == 3 else 2,
-            "first_seen": _at(1 + i), "last_seen": _at(2 + i, hour=23)})
+            "first_seen": _at(1 + i), "last_seen": _at(2 + i, hour=23),
+            "status": "repaired" if i == 7 else "active"})
     replace_rows(client, Anomaly, wanted)
     return wanted
 
@@ -131,8 +132,13 @@ def agency(client) -> dict[str, str]:
     return agency_key_header(client, "ogc agency")
 
 
+def _current(rows) -> list[dict]:
+    """The rows shown by default: all but the repaired."""
+    return [r for r in rows if r["status"] != "repaired"]
+
+
 def _published(rows) -> list[dict]:
-    return [r for r in rows if r["devices"] >= 2]
+    return [r for r in _current(rows) if r["devices"] >= 2]
 
 
 def _items(client, url: str, headers=None) -> tuple[list[dict], list[dict]]:
@@ -242,11 +248,28 @@ def test_datetime_gives_the_features_seen_then(client, rows, when, indexes):
 
 def test_an_agency_key_sees_the_unpublished_too(client, rows, agency):
     features, _ = _items(client, "/ogc/collections/anomalies/items?limit=3", headers=agency)
-    assert [f["id"] for f in features] == [r["id"] for r in rows]
+    assert [f["id"] for f in features] == [r["id"] for r in _current(rows)]
     lone = rows[3]["id"]
     r = client.get(f"/ogc/collections/anomalies/items/{lone}", headers=agency)
     assert r.status_code == 200
     assert r.json()["properties"]["devices"] == 1
+
+
+def test_the_repaired_are_left_out_unless_status_asks_for_them(client, rows):
+    repaired = rows[7]["id"]
+    shown, _ = _items(client, "/ogc/collections/anomalies/items?limit=100")
+    assert repaired not in [f["id"] for f in shown]
+    every, _ = _items(client, "/ogc/collections/anomalies/items?status=all&limit=100")
+    assert [f["id"] for f in every] == [r["id"] for r in rows if r["devices"] >= 2]
+    only, _ = _items(client, "/ogc/collections/anomalies/items?status=repaired")
+    assert [(f["id"], f["properties"]["status"]) for f in only] == [(repaired, "repaired")]
+    # as /v1/anomalies shows them
+    box = f"{LON - 0.01},{LAT - 0.01},{LON + 0.01},{LAT + 0.01}"
+    v1 = client.get(f"/v1/anomalies?bbox={box}&status=all").json()["features"]
+    assert every == v1
+    r = client.get("/ogc/collections/roughness/items?status=all")
+    assert r.status_code == 400
+    assert "have no status" in r.json()["description"]
 
 
 def test_one_item_by_id(client, rows):

@@ -66,6 +66,8 @@ def rows(client) -> dict[str, dict]:
                  "height_m": -0.04, "observations": 1, "devices": 1},
         "edge": {**base, "type": "speed_bump", "lat": lat + 1e-4, "lon": edge_lon,
                  "height_m": 0.06},
+        "repaired": {**base, "type": "pothole", "lat": lat + 2e-4, "lon": lon - 1e-4,
+                     "height_m": -0.05, "status": "repaired"},
     }
     replace_rows(client, Anomaly, wanted.values())
     return wanted
@@ -128,6 +130,7 @@ def test_each_feature_is_in_its_tile_at_its_pixel(client, rows, z):
         assert got["geometry"]["type"] == "Point"
         assert got["geometry"]["coordinates"] == pytest.approx([px, py], abs=1.0), (name, z)
         assert rows["lone"]["id"] not in features  # published only
+        assert rows["repaired"]["id"] not in features  # as /v1/anomalies, not the repaired
 
 
 def test_the_properties_are_the_geojson_features(client, rows):
@@ -147,6 +150,7 @@ def test_an_agency_key_sees_the_unpublished_too(client, rows, agency):
     x, y, px, py = where(row["lat"], row["lon"], 16)
     assert row["id"] not in get_tile(client, 16, x, y)
     features = get_tile(client, 16, x, y, headers=agency)
+    assert rows["repaired"]["id"] not in features
     assert features[row["id"]]["geometry"]["coordinates"] == pytest.approx([px, py], abs=1.0)
     r = client.get(f"/v1/tiles/anomalies/16/{x}/{y}.pbf", headers={"X-API-Key": "not-a-key"})
     assert r.status_code == 401
