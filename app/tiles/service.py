@@ -54,13 +54,6 @@ def check_tile(z: int, x: int, y: int) -> None:
                        f"{last}.", field="x" if x > last else "y")
 
 
-def mercator(lon: float, lat: float) -> tuple[float, float]:
-    """Web Mercator x and y (m) of a WGS 84 position."""
-    lat = max(-MERCATOR_MAX_LAT, min(MERCATOR_MAX_LAT, lat))
-    return (math.radians(lon) * MERCATOR_RADIUS_M,
-            math.log(math.tan(math.pi / 4 + math.radians(lat) / 2)) * MERCATOR_RADIUS_M)
-
-
 def _lonlat(mx: float, my: float) -> tuple[float, float]:
     return (math.degrees(mx / MERCATOR_RADIUS_M),
             math.degrees(2 * math.atan(math.exp(my / MERCATOR_RADIUS_M)) - math.pi / 2))
@@ -150,7 +143,7 @@ def _cut(coords: np.ndarray, low: float, high: float) -> np.ndarray | None:
 
 
 def _projected(lonlat: np.ndarray) -> np.ndarray:
-    """:func:`mercator` of an (n, 2) array of longitudes and latitudes."""
+    """Web Mercator x and y (m) of an (n, 2) array of WGS 84 longitudes and latitudes."""
     lat = np.radians(np.clip(lonlat[:, 1], -MERCATOR_MAX_LAT, MERCATOR_MAX_LAT))
     return np.column_stack([np.radians(lonlat[:, 0]) * MERCATOR_RADIUS_M,
                             np.log(np.tan(np.pi / 4 + lat / 2)) * MERCATOR_RADIUS_M])
