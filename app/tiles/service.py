@@ -83,20 +83,38 @@ def encode(layer: MapLayer, features: list[dict], z: int, x: int, y: int) -> byt
     makes it: in tile units, cut at the tile's buffer, a line shorter than a tile unit the
     point where it starts, with the layer's tile properties (nulls left out).
 
-    Every position is projected and put in tile units at once (numpy); only a line that
-    leaves the buffer is cut one by one (shapely)."""
+    Every position is projected, put in tile units and rounded at once (numpy), and the
+    features whose positions all lie within the buffer are made at once (shapely's array
+    constructors); only a line that leaves the buffer is cut one by one."""
     if not features:
         return b""
     geometries = [f["geometry"] for f in features]
     parts = [[g["coordinates"]] if g["type"] == "Point" else g["coordinates"]
              for g in geometries]
     lengths = np.array([len(p) for p in parts])
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
     units = _tile_units(np.array([c for p in parts for c in p], dtype=float), z, x, y)
+    rounded = np.round(units)
     low, high = -TILE_BUFFER, TILE_EXTENT + TILE_BUFFER
+    inside = np.logical_and.reduceat(np.all((units >= low) & (units <= high), axis=1), starts)
+    is_line = np.array([g["type"] == "LineString" for g in geometries])
+    # a line that rounds to one tile unit: the point where it starts
+    one_unit = np.logical_and.reduceat(
+        np.all(rounded == np.repeat(rounded[starts], lengths, axis=0), axis=1), starts)
+    lines = inside & is_line & ~one_unit
+    points = inside & ~lines
+    made = np.empty(len(features), dtype=object)
+    made[points] = shapely.points(rounded[starts[points]])
+    if lines.any():
+        which = np.repeat(lines, lengths)
+        made[lines] = shapely.linestrings(rounded[which],
+                                          indices=np.repeat(np.arange(lines.sum()),
+                                                            lengths[lines]))
+    for i in np.flatnonzero(~inside):  # partly or wholly beyond the buffer: cut
+        coords = units[starts[i]:starts[i] + lengths[i]]
+        made[i] = _in_tile(geometries[i]["type"], coords, low, high)
     rows = []
-    for f, g, coords in zip(features, geometries, np.split(units, np.cumsum(lengths)[:-1]),
-                            strict=True):
-        geometry = _in_tile(g["type"], coords, low, high)
+    for f, geometry in zip(features, made, strict=True):
         if geometry is None:
             continue
         props = {k: f["properties"][k] for k in layer.tile_properties
