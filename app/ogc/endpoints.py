@@ -3,8 +3,9 @@ their items by ``bbox``, ``datetime``, ``limit`` and ``offset``, one item by id.
 
 Every error of these routes is OGC API's exception JSON (:class:`OGCException`): 400 for a
 parameter that is wrong or unknown, 404 for an unknown collection or feature, 401 for an
-X-API-Key that is no agency's. Anyone sees what ``GET /v1/anomalies`` publishes; an agency's
-X-API-Key sees everything."""
+X-API-Key that is no agency's. Anyone sees what ``GET /v1/anomalies`` and ``/v1/roughness``
+publish; an agency's X-API-Key sees everything (the repaired anomalies, as there, only when
+``status`` asks for them)."""
 
 from __future__ import annotations
 
