@@ -26,10 +26,12 @@ from app.core.middleware import AllowedHosts, BodySizeLimit
 from app.core.runtime import Runtime
 from app.devices.endpoints import router as devices_router
 from app.importers.native import NativeTrip
+from app.ogc import endpoints as ogc
 from app.push.endpoints import hide_push_secrets
 from app.push.endpoints import router as push_router
 from app.roughness.endpoints import router as roughness_router
 from app.run import job_runners, migrate
+from app.tiles.endpoints import router as tiles_router
 from app.trips.endpoints import router as trips_router
 from app.vehicles.endpoints import router as vehicles_router
 from app.web.endpoints import install_map
@@ -132,6 +134,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(roughness_router)
     install_map(app)
     app.include_router(push_router)
+    app.include_router(ogc.router)
+    app.include_router(tiles_router)
     install_docs(app)
 
     def openapi() -> dict:
@@ -140,6 +144,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         schema = get_openapi(title=app.title, version=app.version, summary=app.summary,
                              routes=app.routes)
         _document_errors_as_answered(schema)
+        ogc.document(schema)
         native = NativeTrip.model_json_schema(ref_template="#/components/schemas/{model}")
         components = schema.setdefault("components", {}).setdefault("schemas", {})
         components.update(native.pop("$defs", {}))

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from datetime import datetime
 
 from geoalchemy2 import Geometry
 from sqlalchemy import (
@@ -48,6 +49,8 @@ anomalies_geom = literal_column("anomalies.geom", type_=Geometry("LINESTRING", s
 STATUS_RANK = {"active": 0, "possibly_repaired": 1, "repaired": 2}
 
 BBox = tuple[float, float, float, float]
+#: A time interval (aware datetimes), either end None when open.
+Interval = tuple[datetime | None, datetime | None]
 
 
 @dataclass(frozen=True)
@@ -97,13 +100,21 @@ def in_bbox(stmt: Select, dialect: str, bbox: BBox, layer: Layer = ANOMALIES) ->
 def bbox_select(
     dialect: str, bbox: BBox, *, type_: str | None = None, min_observations: int | None = None,
     min_devices: int | None = None, fed_by: str | None = None,
-    statuses: tuple[str, ...] | None = None, layer: Layer = ANOMALIES,
+    statuses: tuple[str, ...] | None = None, seen: Interval | None = None,
+    layer: Layer = ANOMALIES,
 ) -> Select:
     """The features in the box: of ``type_``, seen by at least ``min_observations`` trips and
-    ``min_devices`` devices, fed by a trip of device ``fed_by``, and of one of ``statuses``
-    (each when given)."""
+    ``min_devices`` devices, fed by a trip of device ``fed_by``, of one of ``statuses``, and
+    seen by a trip at some time of ``seen`` (from first_seen to last_seen; each when
+    given)."""
     model = layer.model
     stmt = in_bbox(select(model), dialect, bbox, layer)
+    if seen is not None:
+        start, end = seen
+        if start is not None:
+            stmt = stmt.where(model.last_seen >= start)
+        if end is not None:
+            stmt = stmt.where(model.first_seen <= end)
     if type_ is not None:
         stmt = stmt.where(model.type == type_)
     if min_observations is not None:
@@ -181,7 +192,7 @@ def find_in_bbox(
     (``filters`` those of :func:`bbox_select`; None for each filter not given)."""
     dialect = session.get_bind().dialect.name
     filters = dict(filters.items())
-    for name in ("type_", "min_observations", "min_devices", "fed_by", "statuses"):
+    for name in ("type_", "min_observations", "min_devices", "fed_by", "statuses", "seen"):
         filters.setdefault(name, None)
     rows = list(session.scalars(page_select(dialect, bbox, limit=limit, offset=offset,
                                             layer=layer, **filters)))
@@ -211,3 +222,28 @@ def misses_of(session: Session, anomaly_id: int) -> Sequence[AnomalyMiss]:
 
 def misses_of_trip(session: Session, trip_id: str) -> Sequence[AnomalyMiss]:
     return session.scalars(select(AnomalyMiss).where(AnomalyMiss.trip_id == trip_id)).all()
+
+
+def extent(session: Session, *, min_devices: int | None = None,
+           statuses: tuple[str, ...] | None = None, layer: Layer = ANOMALIES) -> tuple | None:
+    """``(min_lon, min_lat, max_lon, max_lat, first_seen, last_seen)`` of the layer's features
+    (their centres, starts and ends) seen by at least ``min_devices`` devices (all without)
+    and of one of ``statuses`` (any without), None when there is none."""
+    m = layer.model
+    lons, lats = (m.lon, m.start_lon, m.end_lon), (m.lat, m.start_lat, m.end_lat)
+    stmt = select(*(func.min(c) for c in lons), *(func.min(c) for c in lats),
+                  *(func.max(c) for c in lons), *(func.max(c) for c in lats),
+                  func.min(m.first_seen), func.max(m.last_seen))
+    if min_devices is not None:
+        stmt = stmt.where(m.devices >= min_devices)
+    if statuses is not None:
+        stmt = stmt.where(m.status.in_(statuses))
+    row = session.execute(stmt).one()
+    if row[0] is None:
+        return None
+
+    def known(values):
+        return [v for v in values if v is not None]
+
+    return (min(known(row[0:3])), min(known(row[3:6])), max(known(row[6:9])),
+            max(known(row[9:12])), row[12], row[13])
