@@ -22,13 +22,13 @@ from sqlalchemy import insert
 
 from app.agencies.service import create_key
 from app.anomalies.models import Anomaly
+from app.fleet.phone import Phone
 from app.main import create_app
 from app.simulator.halfcar import random_car
 from app.simulator.road import make_road
 from app.simulator.trip import simulate_trip
 
 from .conftest import wait_until
-from .phone import Phone
 
 #: How long ogrinfo may take to answer (s): a few requests to a server on this machine.
 OGRINFO_TIMEOUT_S = 120

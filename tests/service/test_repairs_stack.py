@@ -13,11 +13,10 @@ import pytest
 
 from app.anomalies.geo import distance_m
 from app.anomalies.repairs import POSSIBLY_REPAIRED_MISSES, REPAIRED_MISSES
+from app.fleet.phone import Phone
 from app.simulator.halfcar import random_car
 from app.simulator.road import feature_positions, make_road
 from app.simulator.trip import simulate_trip
-
-from .phone import Phone
 
 #: When the first drive starts (unix s), and the days between drives.
 START_UNIX_S = 1.767e9
