@@ -16,10 +16,11 @@ CRS84 = "http://www.opengis.net/def/crs/OGC/1.3/CRS84"
 #: The temporal reference system of the extents: the Gregorian calendar (UTC).
 GREGORIAN = "http://www.opengis.net/def/uom/ISO-8601/0/Gregorian"
 #: The conformance classes of OGC API Features Part 1 (OGC 17-069r4) this service implements.
+#: Not "oas30": the API definition (``service-desc``) is the OpenAPI 3.1 document FastAPI
+#: makes, and the class asks for OpenAPI 3.0.
 CONFORMANCE = (
     "http://www.opengis.net/spec/ogcapi-features-1/1.0/conf/core",
     "http://www.opengis.net/spec/ogcapi-features-1/1.0/conf/geojson",
-    "http://www.opengis.net/spec/ogcapi-features-1/1.0/conf/oas30",
 )
 
 

@@ -178,9 +178,9 @@ def test_the_landing_page_links_to_the_definition_conformance_and_data(client):
     assert client.get("/ogc?f=json").json() == r.json()
 
 
-def test_conformance_names_core_geojson_and_openapi(client):
+def test_conformance_names_core_and_geojson_not_the_openapi_3_0_it_is_not(client):
     assert client.get("/ogc/conformance").json()["conformsTo"] == [
-        CONF + "core", CONF + "geojson", CONF + "oas30"]
+        CONF + "core", CONF + "geojson"]
 
 
 def test_the_collection_s_extent_is_that_of_what_the_reader_may_see(client, rows, agency):
