@@ -12,6 +12,7 @@ trip's job (``app.trips.jobs``) and the Celery application jobs are sent with
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 
 from app.core.config import Settings, get_settings
@@ -72,11 +73,29 @@ def job_runners() -> JobRunners:
     return JobRunners(run_trip=_run_trip, sweeper=_sweeper, celery=_celery)
 
 
+#: Addresses only the machine itself reaches: ``pavetrace serve`` bound to one of them builds
+#: its links under ``http://HOST:PORT`` when PAVETRACE_PUBLIC_BASE_URL is not set.
+LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
+
+
+def loopback_base_url(host: str, port: int) -> str:
+    """``http://127.0.0.1:8000``, ``http://[::1]:8000``: the URL of a loopback bind."""
+    return f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
+
+
 def serve(*, host: str = "127.0.0.1", port: int = 8000, workers: int = 1) -> None:
     """Run the API with uvicorn (the embedded worker too, when no broker is configured)."""
     import uvicorn
 
     settings = get_settings()
+    if settings.public_base_url is None and host in LOOPBACK_HOSTS:
+        # Only this machine reaches a loopback address, by this host and port: links built
+        # under them are right for every client (GIS tools resolve relative links wrongly).
+        os.environ["PAVETRACE_PUBLIC_BASE_URL"] = loopback_base_url(host, port)
+        get_settings.cache_clear()
+        settings = get_settings()
+        log.info("links are built under %s (PAVETRACE_PUBLIC_BASE_URL)",
+                 settings.public_base_url)
     if settings.should_migrate_on_start:
         migrate()
     if workers > 1 and not settings.broker_url:

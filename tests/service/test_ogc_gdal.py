@@ -196,3 +196,27 @@ def test_ogrinfo_reads_the_roughness_of_the_road(fed, road):
     assert _fids(out, "roughness") == [f["id"] for f in stretches]
     iri = [float(v) for v in re.findall(r"iri_m_per_km \(Real\) = ([\d.]+)", out)]
     assert iri == [f["properties"]["iri_m_per_km"] for f in stretches]
+
+
+def test_pavetrace_serve_on_loopback_needs_no_base_url_for_gdal(tmp_path):
+    """``pavetrace serve`` on 127.0.0.1 with PAVETRACE_PUBLIC_BASE_URL unset builds its links
+    under its own address, so GDAL follows them (with relative links it asks for
+    ``/ogc/ogc/...`` and fails)."""
+    from .test_recovery import _free_port, _serve
+
+    port = _free_port()
+    env_before = os.environ.pop("PAVETRACE_PUBLIC_BASE_URL", None)
+    proc = _serve(f"sqlite:///{tmp_path / 'serve.sqlite3'}", port, tmp_path / "serve.log")
+    try:
+        base = f"http://127.0.0.1:{port}"
+        landing = httpx.get(f"{base}/ogc", timeout=10).json()
+        assert {link["href"] for link in landing["links"]} >= {
+            f"{base}/ogc", f"{base}/ogc/conformance", f"{base}/ogc/collections"}
+        out = ogrinfo("-so", f"OAPIF:{base}/ogc")
+        assert re.search(r"1: anomalies", out), out
+        assert re.search(r"2: roughness", out), out
+    finally:
+        if env_before is not None:
+            os.environ["PAVETRACE_PUBLIC_BASE_URL"] = env_before
+        proc.terminate()
+        proc.wait(30)
