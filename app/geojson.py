@@ -67,18 +67,21 @@ def diagnostics_dict(d: Diagnostics, t0: float) -> dict:
 
 
 def feature_collection(anomalies: Iterable[Anomaly]) -> dict:
-    """Anomalies as an RFC 7946 FeatureCollection of Points at their centres (those without
-    a position are left out: a Feature's Point needs one)."""
+    """Anomalies as an RFC 7946 FeatureCollection: each the LineString of road from its
+    start to its end, as the service's layers give them (a Point at its centre where an
+    end has no position; one with no position at all is left out)."""
     features = []
     for a in anomalies:
         props = anomaly_dict(a)
         if props["lat"] is None or props["lon"] is None:
             continue
-        features.append({
-            "type": "Feature",
-            "geometry": {"type": "Point", "coordinates": [props["lon"], props["lat"]]},
-            "properties": props,
-        })
+        start, end = props["start"], props["end"]
+        if None in (start["lat"], start["lon"], end["lat"], end["lon"]):
+            geometry = {"type": "Point", "coordinates": [props["lon"], props["lat"]]}
+        else:
+            geometry = {"type": "LineString", "coordinates": [[start["lon"], start["lat"]],
+                                                              [end["lon"], end["lat"]]]}
+        features.append({"type": "Feature", "geometry": geometry, "properties": props})
     return {"type": "FeatureCollection", "features": features}
 
 

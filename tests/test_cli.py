@@ -39,11 +39,16 @@ def test_process_prints_the_car_and_writes_geojson_and_a_plot(simulated, capsys,
     assert fc["features"]
     truth = json.loads(simulated.with_name("trip.truth.json").read_text())
     for f in fc["features"]:
-        assert f["geometry"]["type"] == "Point"
-        lon, lat = f["geometry"]["coordinates"]
+        # the segment of road from the anomaly's start to its end, as the service gives it
+        assert f["geometry"]["type"] == "LineString"
+        (lon0, lat0), (lon1, lat1) = f["geometry"]["coordinates"]
+        p = f["properties"]
+        assert (lat0, lon0, lat1, lon1) == (p["start"]["lat"], p["start"]["lon"],
+                                            p["end"]["lat"], p["end"]["lon"])
         keys = {"type", "height_m", "length_m", "confidence", "start", "end"}
-        assert keys <= set(f["properties"])
+        assert keys <= set(p)
         # every reported anomaly lies near a true feature (GPS is off by metres)
+        lat = p["lat"]
         assert min(abs(lat - t["lat"]) * 111e3 for t in truth["features"]) < 20
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert png.stat().st_size > 20_000

@@ -145,8 +145,10 @@ def test_the_command_lines_geojson_says_the_same():
     props = [f["properties"] for f in fc["features"]]
     assert [(p["severity_mps2"], p["height_resolved"], p["detected_by"]) for p in props] == [
         (7.25, False, "impact"), (None, True, "both"), (3.5, True, "profile")]
-    lon, lat = fc["features"][0]["geometry"]["coordinates"]
-    np.testing.assert_allclose((lat, lon), north(400), atol=1e-8)
+    geometry = fc["features"][0]["geometry"]
+    assert geometry["type"] == "LineString"  # start to end (here one point: the builder's)
+    for lon, lat in geometry["coordinates"]:
+        np.testing.assert_allclose((lat, lon), north(400), atol=1e-8)
 
 
 def test_nan_never_reaches_the_json():
