@@ -63,9 +63,10 @@ def mean_heading_deg(headings: list[float], weights: list[float] | None = None) 
     return math.degrees(math.atan2(s, c)) % 360.0
 
 
-def local_xy(lat: float, lon: float, lat0: float, lon0: float) -> tuple[float, float]:
-    """East and north (m) of a point from (lat0, lon0) on the local tangent plane: exact
-    to well under a centimetre over the few hundred metres it is used for."""
+def local_xy(lat, lon, lat0: float, lon0: float):
+    """East and north (m) of a point (or of arrays of them) from (lat0, lon0) on the local
+    tangent plane: exact to well under a centimetre over the few hundred metres it is used
+    for."""
     return ((lon - lon0) * M_PER_DEG_LAT * math.cos(math.radians(lat0)),
             (lat - lat0) * M_PER_DEG_LAT)
 

@@ -20,13 +20,12 @@ as soon as the recent passes are no longer mostly misses."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
 import numpy as np
-from sqlalchemy import delete
+from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from app.anomalies import geo, repository
@@ -90,16 +89,10 @@ def _track(result: TripResult, ends: TripEnds, trusted: Sequence[tuple[float, fl
     grid = grid[keep]
     la, lo, tt = (np.interp(grid, d, x) for x in (lat, lon, t))
     for end_lat, end_lon in ends.ends:
-        x, y = _xy(la, lo, end_lat, end_lon)
+        x, y = geo.local_xy(la, lo, end_lat, end_lon)
         far = np.hypot(x, y) >= ends.margin_m
         grid, la, lo, tt = grid[far], la[far], lo[far], tt[far]
     return grid, la, lo, tt
-
-
-def _xy(lat, lon, lat0: float, lon0: float):
-    """East and north (m) of the points from (lat0, lon0), as ``geo.local_xy``."""
-    return ((np.asarray(lon) - lon0) * geo.M_PER_DEG_LAT * math.cos(math.radians(lat0)),
-            (np.asarray(lat) - lat0) * geo.M_PER_DEG_LAT)
 
 
 def passes_over(
@@ -128,7 +121,7 @@ def passes_over(
             found[a.id] = a
     out = []
     for a in found.values():
-        x, y = _xy(lat, lon, a.lat, a.lon)
+        x, y = geo.local_xy(lat, lon, a.lat, a.lon)
         r = np.hypot(x, y)
         i = int(np.argmin(r))
         if r[i] > min(PASS_RADIUS_MAX_M, radius_of(a)):
@@ -197,10 +190,16 @@ def record_misses(
     anomalies missed."""
     forget_trip(session, trip_id)
     detected = set(detected)
+    # the anomalies that still exist, read now (the merge's locks are held): the passes were
+    # found before them, and another worker may have deleted one since (a trip of its own
+    # deleted or processed again without it); the session's identity map would not say so
+    candidates = {q.anomaly_id for q in passes} - detected
+    alive = set(session.scalars(select(Anomaly.id).where(Anomaly.id.in_(candidates)))
+                ) if candidates else set()
     missed = []
     for q in passes:
-        if q.anomaly_id in detected or session.get(Anomaly, q.anomaly_id) is None:
-            continue  # detected, or gone (the trip's own, processed again without it)
+        if q.anomaly_id not in alive:
+            continue  # detected, or gone
         if any(s.type == q.type and geo.same_way(q.type, s.heading_deg, q.heading_deg)
                and geo.distance_m(s.lat, s.lon, q.lat, q.lon) <= radius_m for s in sightings):
             continue

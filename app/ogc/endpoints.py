@@ -123,7 +123,7 @@ def landing(request: Request, settings: SettingsDep, f: Format = None) -> JSONRe
 @router.get("/conformance", response_model=Conformance, responses=_BAD_REQUEST,
             summary="Conformance classes")
 def conformance(f: Format = None) -> JSONResponse:
-    """The conformance classes of OGC API Features Part 1 implemented: Core, GeoJSON, OpenAPI."""
+    """The conformance classes of OGC API Features Part 1 implemented: Core and GeoJSON."""
     return JSONResponse({"conformsTo": list(CONFORMANCE)})
 
 

@@ -200,7 +200,7 @@ def item(request: Request, settings: Settings, session: Session, layer: MapLayer
     """One feature; 404 for an id that is no whole number, a feature that does not exist,
     and one the reader may not see (not told apart)."""
     found = None
-    if feature_id.isdigit() and len(feature_id) <= 18:
+    if feature_id.isascii() and feature_id.isdigit() and len(feature_id) <= 18:
         found = layer.one(session, settings, int(feature_id), everything, geometry)
     if found is None:
         raise NotFound(f"The collection {layer.id!r} has no feature {feature_id!r}.",

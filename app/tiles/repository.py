@@ -11,7 +11,9 @@ def postgis_tile(session: Session, rows: Select, *, name: str, properties: tuple
     """The tile z/x/y of ``rows`` (columns ``geom`` in EPSG:4326, ``fid`` and
     ``properties``): their geometries in tile units, cut at ``buffer``, as layer ``name``. A
     line shorter than a tile unit, which ST_AsMVTGeom drops, is the point where it starts."""
-    src = rows.limit(limit).subquery("src")
+    # the smallest ids first, as on SQLite; "+ 0" keeps the planner on the spatial index
+    # rather than walking the primary key in order
+    src = rows.order_by(rows.selected_columns.fid + 0).limit(limit).subquery("src")
     envelope = func.ST_TileEnvelope(z, x, y)
 
     def in_tile(geometry):

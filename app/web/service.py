@@ -6,7 +6,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.anomalies.geo import M_PER_DEG_LAT
+from app.anomalies.geo import local_xy
 from app.anomalies.models import Anomaly, Detection
 from app.core.errors import NotFound
 from app.plotting import plot_profile_across
@@ -23,8 +23,7 @@ def _nearest(lat: np.ndarray, lon: np.ndarray, at_lat: float, at_lon: float) -> 
     ok = np.isfinite(lat) & np.isfinite(lon)
     if not ok.any():
         return None
-    north = (lat - at_lat) * M_PER_DEG_LAT
-    east = (lon - at_lon) * M_PER_DEG_LAT * np.cos(np.radians(at_lat))
+    east, north = local_xy(lat, lon, at_lat, at_lon)
     d2 = np.where(ok, north ** 2 + east ** 2, np.inf)
     return int(np.argmin(d2))
 
@@ -38,7 +37,7 @@ def profile_picture(session: Session, anomaly: Anomaly) -> bytes:
         .join(Trip, Trip.id == Detection.trip_id)
         .join(TripProfile, TripProfile.trip_id == Detection.trip_id)
         .where(Detection.anomaly_id == anomaly.id)
-        .order_by(Trip.duration_s, Trip.id).limit(1)).first()
+        .order_by(Trip.duration_s.asc().nulls_last(), Trip.id).limit(1)).first()
     profile = session.get(TripProfile, row.trip_id) if row is not None else None
     if profile is None:
         raise NotFound(f"No stored profile of a trip shows anomaly {anomaly.id}.",

@@ -81,6 +81,12 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
+    # the code before this revision knows no trip that is still recording: such trips end
+    # failed with a sentence, their messages dropped with the tables
+    op.execute(sa.text(
+        "UPDATE trips SET status = 'failed', error = 'The push session was still recording "
+        "when the service was downgraded to a version without push; its messages are gone.' "
+        "WHERE status = 'recording'"))
     op.drop_index("ix_push_messages_push_session_id", table_name="push_messages")
     op.drop_table("push_messages")
     op.drop_index("ix_push_sessions_trip_id", table_name="push_sessions")

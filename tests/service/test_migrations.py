@@ -280,3 +280,35 @@ def test_sqlite_segments_revision_keeps_rows_and_the_rtree(tmp_path):
 def test_postgres_segments_revision_keeps_rows_and_the_gist_index():
     _on_a_fresh_postgres(f"pavetrace_test_migration_0007_{os.getpid()}",
                          _segments_revision_goes_up_and_down)
+
+
+# -- 0006: push sessions ------------------------------------------------------------------------
+
+def test_going_below_the_push_revision_fails_the_trips_still_recording(tmp_path):
+    """The code before 0006 knows no trip that is recording: on the way down such a trip ends
+    failed with a sentence, and one done stays done."""
+    url = f"sqlite:///{tmp_path / 'push.sqlite3'}"
+    config = alembic_config(url)
+    command.upgrade(config, "0001")
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        _rows_at_0001(conn)  # one done trip
+    engine.dispose()
+    command.upgrade(config, "head")
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        conn.execute(text(
+            "INSERT INTO trips (id, device_id, client_trip_id, status, source, notes, "
+            "start_time_known, uploaded_at, enqueued_at, attempts) VALUES ('rec', 'd', 'push-1', "
+            "'recording', 'sensorlogger-push', '[]', :yes, :now, :now, 0)"),
+            {"now": datetime.now(UTC), "yes": True})
+    engine.dispose()
+    command.downgrade(config, "0005")
+    engine = create_engine(url)
+    with engine.begin() as conn:
+        rows = dict(conn.execute(text("SELECT id, status FROM trips")).all())
+        error = conn.execute(text("SELECT error FROM trips WHERE id = 'rec'")).scalar()
+    engine.dispose()
+    assert rows["rec"] == "failed"
+    assert "still recording" in error
+    assert "recording" not in {s for t, s in rows.items() if t != "rec"}

@@ -299,6 +299,8 @@ def test_one_item_by_id(client, rows):
      "the collections are anomalies, roughness"),
     ("/ogc/collections/anomalies/items/987654321", 404, "NotFound", "no feature '987654321'"),
     ("/ogc/collections/anomalies/items/abc", 404, "NotFound", "no feature 'abc'"),
+    # a digit that is no ASCII digit (str.isdigit says yes, int() refuses)
+    ("/ogc/collections/anomalies/items/%C2%B2", 404, "NotFound", "no feature"),
     ("/ogc/collections/anomalies/items/" + "9" * 30, 404, "NotFound", "no feature"),
     ("/ogc/collections/anomalies/items?bbox=1,2,3", 400, "InvalidParameterValue",
      "four numbers"),
