@@ -9,6 +9,7 @@ import logging
 import re
 from typing import Annotated
 
+import orjson
 from fastapi import APIRouter, Path, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from starlette.requests import ClientDisconnect
@@ -17,10 +18,10 @@ from app.core.deps import RuntimeDep, SessionDep, SettingsDep
 from app.core.errors import (
     UNAUTHORIZED,
     InvalidInput,
-    NotFound,
     PayloadTooLarge,
     error_response,
 )
+from app.core.jobs import commit_and_dispatch, rollback_and_drop
 from app.devices.deps import CurrentDevice
 from app.push import service
 from app.push.schemas import PushAccepted, PushUrl
@@ -88,16 +89,23 @@ Secret = Annotated[str, Path(min_length=1, max_length=200,
                              description="The secret of the device's push URL")]
 
 
-def _receive(session, secret: str, body: bytes, content_encoding: str | None,
-             settings) -> PushAccepted:
+def _receive(runtime, secret: str, body: bytes, content_encoding: str | None) -> bytes:
+    """The message from its body to its stored answer, in a session of its own, committed
+    before it returns (the route's one hand-off to a thread: no database work on the event
+    loop, and no session dependency, whose opening and closing would be two more)."""
+    settings = runtime.settings
     data = decode_transfer(body, content_encoding, settings,
                            limit=settings.push_max_message_bytes)
-    device = service.device_for_secret(session=session, secret=secret)
-    if device is None:
-        raise NotFound("This push URL is not valid (revoked, replaced by a newer one, or never "
-                       "issued); get one from POST /v1/devices/me/push-url.", field="secret")
-    msg = service.read_message(data)
-    return service.receive(session=session, device=device, msg=msg)
+    session = runtime.session_factory()
+    try:
+        accepted = service.push(session=session, secret=secret, data=data)
+        commit_and_dispatch(session, runtime.dispatcher)
+    except BaseException:
+        rollback_and_drop(session)
+        raise
+    finally:
+        session.close()
+    return orjson.dumps(accepted.model_dump())
 
 
 @router.post(
@@ -114,8 +122,7 @@ def _receive(session, secret: str, body: bytes, content_encoding: str | None,
         422: error_response("The message is not Sensor Logger's (the sentence says what, "
                             "field where)"),
     })
-async def push_message(request: Request, session: SessionDep, runtime: RuntimeDep,
-                       secret: Secret) -> PushAccepted:
+async def push_message(request: Request, runtime: RuntimeDep, secret: Secret) -> Response:
     """One message of Sensor Logger's HTTP Push: stored before the 200 (a repeat of a stored
     messageId is answered 200 and kept once). A session's first message makes its trip,
     recording; once no message came for PAVETRACE_PUSH_QUIET_S the trip is queued."""
@@ -135,5 +142,7 @@ async def push_message(request: Request, session: SessionDep, runtime: RuntimeDe
     except ClientDisconnect:  # nobody reads the answer; nothing was stored
         raise InvalidInput("The message ended before its body did (the phone went away); "
                            "nothing was stored.", field="body") from None
-    return await run_in_threadpool(_receive, session, secret, bytes(body),
-                                   request.headers.get("content-encoding"), settings)
+    answer = await run_in_threadpool(_receive, runtime, secret, bytes(body),
+                                     request.headers.get("content-encoding"))
+    # already the answer's JSON (PushAccepted's): not validated and serialized again
+    return Response(answer, media_type="application/json")

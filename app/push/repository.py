@@ -3,21 +3,113 @@
 from __future__ import annotations
 
 from datetime import datetime
+from typing import NamedTuple
 
-from sqlalchemy import case, delete, func, or_, select, update
-from sqlalchemy.orm import Session
+from sqlalchemy import Connection, and_, bindparam, case, delete, func, or_, select, update
+from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.orm import Session, aliased
 
 from app.core.db import utcnow
 from app.devices.models import Device
 from app.push.models import PushMessage, PushSecret, PushSession, SessionStatus
 
+# -- a message's fast path: statements built once, run on the session's connection (Core, no
+# ORM objects); the slow path below handles what it does not (a new part, a late message)
 
-def device_of_secret(session: Session, secret_hash: str) -> Device | None:
-    """The device whose live secret has this hash, if the device is not revoked (one query)."""
-    return session.scalar(
-        select(Device).join(PushSecret, PushSecret.device_id == Device.id)
-        .where(PushSecret.secret_hash == secret_hash, PushSecret.revoked_at.is_(None),
-               Device.revoked_at.is_(None)))
+_secrets, _devices = PushSecret.__table__, Device.__table__
+_sessions, _messages = PushSession.__table__, PushMessage.__table__
+_latest = aliased(PushSession.__table__, name="latest")
+_earlier = aliased(PushSession.__table__, name="earlier")
+
+#: The device of a live secret, and its session's latest part (if any), with the highest
+#: messageId of the parts before it: what a message needs to be placed, in one query.
+_LOOKUP = (
+    select(_secrets.c.device_id, _latest.c.id, _latest.c.part, _latest.c.status,
+           _latest.c.trip_id, _latest.c.first_time_ns, _latest.c.last_time_ns,
+           select(func.max(_earlier.c.max_message_id))
+           .where(_earlier.c.device_id == _secrets.c.device_id,
+                  _earlier.c.session_key == bindparam("key"),
+                  _earlier.c.part < _latest.c.part).scalar_subquery())
+    .select_from(
+        _secrets.join(_devices, _devices.c.id == _secrets.c.device_id).outerjoin(
+            _latest, and_(
+                _latest.c.device_id == _secrets.c.device_id,
+                _latest.c.session_key == bindparam("key"),
+                _latest.c.part == select(func.max(_sessions.c.part)).where(
+                    _sessions.c.device_id == _secrets.c.device_id,
+                    _sessions.c.session_key == bindparam("key")).scalar_subquery())))
+    .where(_secrets.c.secret_hash == bindparam("hash"), _secrets.c.revoked_at.is_(None),
+           _devices.c.revoked_at.is_(None))
+)
+
+
+class Placement(NamedTuple):
+    """What :func:`placement` found: the device of the secret, and its session's latest part
+    (``part_id`` None when the session has none yet)."""
+
+    device_id: str
+    part_id: str | None
+    part: int | None
+    status: str | None
+    trip_id: str | None
+    first_time_ns: int | None
+    last_time_ns: int | None
+    #: The highest messageId of the parts before the latest (None: it is the first).
+    earlier_max_message_id: int | None
+
+
+def placement(conn: Connection, secret_hash: str, session_key: str) -> Placement | None:
+    """The device whose live secret has this hash (None: no such secret, or the device is
+    revoked) and the latest part of its session ``session_key`` (one query)."""
+    row = conn.execute(_LOOKUP, {"hash": secret_hash, "key": session_key}).first()
+    return None if row is None else Placement(*row)
+
+
+#: RETURNING tells whether the row went in (rowcount is not reliable for every driver here).
+_INSERT_MESSAGE = {
+    "sqlite": sqlite.insert(_messages).on_conflict_do_nothing()
+    .returning(_messages.c.message_id),
+    # received by the database's clock (as :func:`now` says)
+    "postgresql": postgresql.insert(_messages).values(received_at=func.clock_timestamp())
+    .on_conflict_do_nothing().returning(_messages.c.message_id),
+}
+
+
+def insert_message(conn: Connection, values: dict) -> bool:
+    """Store a message unless its key (device, session, messageId) is stored already;
+    True when it was stored (one INSERT ... ON CONFLICT DO NOTHING, no exception). On
+    PostgreSQL ``received_at`` is the database's clock, whatever ``values`` says."""
+    if conn.dialect.name == "postgresql":
+        values = {k: v for k, v in values.items() if k != "received_at"}
+    return conn.execute(_INSERT_MESSAGE[conn.dialect.name], values).first() is not None
+
+
+def _extend_statement(dialect: str):
+    s = _sessions.c
+    if dialect == "postgresql":  # the database's clock; two-argument min and max by name
+        now, least, greatest = func.clock_timestamp(), func.least, func.greatest
+    else:
+        now, least, greatest = bindparam("now"), func.min, func.max
+    return (update(_sessions)
+            .where(s.id == bindparam("part_id"), s.status == SessionStatus.recording)
+            .values(last_message_at=now, messages=s.messages + 1,
+                    samples=s.samples + bindparam("add_samples"),
+                    first_time_ns=least(s.first_time_ns, bindparam("first_ns")),
+                    last_time_ns=greatest(s.last_time_ns, bindparam("last_ns")),
+                    max_message_id=greatest(s.max_message_id, bindparam("message_id")))
+            .returning(s.first_time_ns, s.last_time_ns, s.samples))
+
+
+_EXTEND = {name: _extend_statement(name) for name in ("sqlite", "postgresql")}
+
+
+def extend_part(conn: Connection, part_id: str, *, now, first_ns: int, last_ns: int,
+                message_id: int, samples: int) -> tuple[int, int, int] | None:
+    """:func:`extend` on the fast path (a statement built once)."""
+    row = conn.execute(_EXTEND[conn.dialect.name], {
+        "part_id": part_id, "now": now, "add_samples": samples, "first_ns": first_ns,
+        "last_ns": last_ns, "message_id": message_id}).first()
+    return None if row is None else (int(row[0]), int(row[1]), int(row[2]))
 
 
 def revoke_secrets(session: Session, device_id: str, now: datetime) -> int:

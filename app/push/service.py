@@ -40,7 +40,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.config import Settings
 from app.core.db import as_utc, database_now, utcnow
-from app.core.errors import Conflict, InvalidInput
+from app.core.errors import Conflict, InvalidInput, NotFound
 from app.devices.models import Device
 from app.devices.service import hash_token, new_token
 from app.engine.recording import MAX_DURATION_S
@@ -84,13 +84,6 @@ def create_push_url(*, session: Session, device: Device) -> tuple[PushSecret, st
 
 def revoke_push_url(*, session: Session, device: Device) -> int:
     return repository.revoke_secrets(session, device.id, utcnow())
-
-
-def device_for_secret(*, session: Session, secret: str) -> Device | None:
-    """The device whose live push URL holds ``secret`` (None for a revoked device)."""
-    if len(secret) > 200:
-        return None
-    return repository.device_of_secret(session, hash_token(secret))
 
 
 # -- one message ------------------------------------------------------------------------------
@@ -261,6 +254,75 @@ def receive(*, session: Session, device: Device, msg: Incoming) -> PushAccepted:
             return accepted
     raise Conflict("The message's session changed under it several times at once; send it "
                    "again.", field="sessionId")
+
+
+def _fast(session: Session, found: repository.Placement, msg: Incoming) -> PushAccepted | None:
+    """The common case in a few statements built once (no ORM object): the message of a part
+    still recording, not one that would make it too long, nor one of an earlier part. Stored
+    (INSERT ... ON CONFLICT DO NOTHING), the part extended, its trip's progress set; a repeat
+    counted. None when it is not the common case, or when the part was closed meanwhile
+    (nothing of it kept): :func:`receive` places it."""
+    if found.part_id is None or found.status != SessionStatus.recording \
+            or (found.earlier_max_message_id is not None
+                and msg.message_id <= found.earlier_max_message_id) \
+            or _too_long(min(found.first_time_ns, msg.first_ns),
+                         max(found.last_time_ns, msg.last_ns)):
+        return None
+    conn = session.connection()
+    now = utcnow()
+    if not repository.insert_message(conn, {
+            "device_id": found.device_id, "session_key": msg.session_key,
+            "message_id": msg.message_id, "push_session_id": found.part_id,
+            "first_time_ns": msg.first_ns, "last_time_ns": msg.last_ns,
+            "readings": msg.readings, "received_at": now, "data": message_blob(msg.columns)}):
+        stored_in = repository.message_exists(session, found.device_id, msg.session_key,
+                                              msg.message_id)
+        if stored_in != found.part_id:  # stored in another part, or dropped meanwhile
+            return None
+        repository.count_repeat(session, stored_in)
+        return PushAccepted(outcome="repeat", trip_id=found.trip_id, message_id=msg.message_id)
+    span = repository.extend_part(conn, found.part_id, now=now, first_ns=msg.first_ns,
+                                  last_ns=msg.last_ns, message_id=msg.message_id,
+                                  samples=msg.samples)
+    if span is None:  # closed since the look-up: undone, placed by the slow path
+        session.rollback()
+        return None
+    first, last, samples = span
+    trips_repository.set_progress(session, found.trip_id, duration_s=(last - first) / 1e9,
+                                  samples=samples)
+    return PushAccepted(outcome="stored", trip_id=found.trip_id, message_id=msg.message_id)
+
+
+#: The answer to a push URL that holds no live secret.
+_NO_SUCH_URL = ("This push URL is not valid (revoked, replaced by a newer one, or never "
+                "issued); get one from POST /v1/devices/me/push-url.")
+
+
+def push(*, session: Session, secret: str, data: bytes) -> PushAccepted:
+    """One pushed message (its body, decoded), from the secret of its URL to its answer, in
+    the session's transaction (the caller commits before answering): 404 for a secret that
+    is not live (before any word on the body), 422 for a body that is not the app's.
+    The device and the session's latest part come in one query; the common case is stored
+    by :func:`_fast`, anything else by :func:`receive`."""
+    if len(secret) > 200:
+        raise NotFound(_NO_SUCH_URL, field="secret")
+    secret_hash = hash_token(secret)
+    try:
+        msg = read_message(data)
+    except InvalidInput:
+        if repository.placement(session.connection(), secret_hash, "") is None:
+            raise NotFound(_NO_SUCH_URL, field="secret") from None
+        raise
+    found = repository.placement(session.connection(), secret_hash, msg.session_key)
+    if found is None:
+        raise NotFound(_NO_SUCH_URL, field="secret")
+    if msg.readings == 0:
+        return PushAccepted(outcome="empty", trip_id=None, message_id=msg.message_id)
+    accepted = _fast(session, found, msg)
+    if accepted is not None:
+        return accepted
+    device = session.get(Device, found.device_id)
+    return receive(session=session, device=device, msg=msg)
 
 
 # -- closing sessions (a step of the sweep) ------------------------------------------------

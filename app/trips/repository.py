@@ -3,7 +3,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import delete, func, select, update
+from sqlalchemy import bindparam, delete, func, select, update
 from sqlalchemy.orm import Session
 
 from app.anomalies.models import Detection
@@ -23,11 +23,17 @@ def lock(session: Session, trip_id: str) -> Trip | None:
     )
 
 
+_PROGRESS = (update(Trip.__table__)
+             .where(Trip.__table__.c.id == bindparam("trip_id"),
+                    Trip.__table__.c.status == TripStatus.recording)
+             .values(duration_s=bindparam("duration_s"), samples=bindparam("samples")))
+
+
 def set_progress(session: Session, trip_id: str, *, duration_s: float, samples: int) -> None:
-    """A trip still recording (pushed live): its duration and samples so far."""
-    session.execute(update(Trip).where(Trip.id == trip_id, Trip.status == TripStatus.recording)
-                    .values(duration_s=duration_s, samples=samples)
-                    .execution_options(synchronize_session=False))
+    """A trip still recording (pushed live): its duration and samples so far (a statement
+    built once, on the session's connection: each pushed message runs it)."""
+    session.connection().execute(_PROGRESS, {"trip_id": trip_id, "duration_s": duration_s,
+                                             "samples": samples})
 
 
 def page_of_device(session: Session, device_id: str, *, limit: int,
