@@ -228,10 +228,57 @@ def push_drive(seconds: float):
     return sim.recording, [json.dumps(m) for m in messages]
 
 
-def push_phones(base: str, templates: list[str], phones: int) -> dict:
+def cpu_s(pid: int) -> float:
+    """The CPU time (user and system, s) a process has used so far (Linux' /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class RawPoster:
+    """One phone's keep-alive HTTP/1.1 connection, POSTing prepared JSON bodies on asyncio's
+    streams: the load generator shares the CPU with the server, and httpx's AsyncClient took
+    more of it per message than the server did (5 ms against 4 ms, measured here), so that
+    the benchmark measured its client. This takes a fraction of a millisecond."""
+
+    def __init__(self, host: str, port: int) -> None:
+        self.host, self.port = host, port
+        self.reader = self.writer = None
+
+    async def post(self, path: str, body: bytes) -> tuple[int, bytes]:
+        import asyncio
+
+        if self.writer is None:
+            self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        try:
+            self.writer.write(f"POST {path} HTTP/1.1\r\nHost: {self.host}:{self.port}\r\n"
+                              f"Content-Type: application/json\r\n"
+                              f"Content-Length: {len(body)}\r\n\r\n".encode() + body)
+            await self.writer.drain()
+            head = (await self.reader.readuntil(b"\r\n\r\n")).decode("latin-1")
+            lines = head.split("\r\n")
+            status = int(lines[0].split(" ", 2)[1])
+            fields = dict(line.split(":", 1) for line in lines[1:] if ":" in line)
+            fields = {k.strip().lower(): v.strip() for k, v in fields.items()}
+            data = await self.reader.readexactly(int(fields.get("content-length", "0")))
+        except (OSError, asyncio.IncompleteReadError, ValueError) as exc:
+            self.close()
+            raise ConnectionError(f"push connection: {exc!r}") from exc
+        if fields.get("connection", "").lower() == "close":
+            self.close()
+        return status, data
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+        self.reader = self.writer = None
+
+
+def push_phones(base: str, templates: list[str], phones: int, server_pid: int | None = None
+                ) -> dict:
     """``phones`` phones push their sessions at once, each as fast as it is answered (as a
     phone whose batches queued up behind a tunnel would); then each session's time from its
-    last message to its trip being done."""
+    last message to its trip being done. With ``server_pid``, also the CPU time the server
+    and this load generator spent on a message while pushing."""
     import asyncio
 
     async def run() -> dict:
@@ -250,32 +297,44 @@ def push_phones(base: str, templates: list[str], phones: int) -> dict:
             failed: list[str] = []
             last: dict[int, tuple[float, str]] = {}
 
+            url = httpx.URL(base)
+            encoded = [t.encode() for t in templates]
+
             async def phone(k: int) -> None:
                 trip = ""
                 trips = set()
-                for text in templates:
-                    body = text.replace("@@SESSION@@", f"bench-{k}").encode()
+                poster = RawPoster(url.host, url.port)
+                session = f"bench-{k}".encode()
+                await start.wait()
+                for template in encoded:
+                    body = template.replace(b"@@SESSION@@", session)
                     t0 = time.perf_counter()
                     for attempt in range(3):  # a connection the server closed: sent again
                         try:
-                            r = await c.post(paths[k], content=body,
-                                             headers={"Content-Type": "application/json"})
+                            status, answer = await poster.post(paths[k], body)
                             break
-                        except httpx.TransportError:
+                        except ConnectionError:
                             if attempt == 2:
                                 raise
                             resent.append(k)
                     latencies.append(time.perf_counter() - t0)
-                    if r.status_code != 200:
-                        raise RuntimeError(f"push: {r.status_code} {r.text[:200]}")
-                    trip = r.json()["trip_id"]
+                    if status != 200:
+                        raise RuntimeError(f"push: {status} {answer[:200]!r}")
+                    trip = json.loads(answer)["trip_id"]
                     trips.add(trip)
                 last[k] = (time.perf_counter(), trip)
                 parts.append(len(trips))
+                poster.close()
 
+            start = asyncio.Event()
+            tasks = [asyncio.ensure_future(phone(k)) for k in range(phones)]
             t0 = time.perf_counter()
-            await asyncio.gather(*(phone(k) for k in range(phones)))
+            cpu0 = (time.process_time(), cpu_s(server_pid) if server_pid else 0.0)
+            start.set()
+            await asyncio.gather(*tasks)
             elapsed = time.perf_counter() - t0
+            cpu = (time.process_time() - cpu0[0],
+                   cpu_s(server_pid) - cpu0[1] if server_pid else float("nan"))
             done: dict[int, float] = {}
             deadline = time.perf_counter() + 1800
             while len(done) < phones and time.perf_counter() < deadline:
@@ -296,11 +355,18 @@ def push_phones(base: str, templates: list[str], phones: int) -> dict:
         return {"messages": len(latencies), "resent": len(resent),
                 "trips": sum(parts), "failed": len(failed),
                 "rate": len(latencies) / elapsed,
+                "cpu_ms": (1000 * cpu[1] / len(latencies), 1000 * cpu[0] / len(latencies)),
                 "latency_ms": (float(np.median(ms)), float(np.percentile(ms, 95))),
                 "to_done_s": (float(np.min(to_done)), float(np.median(to_done)),
                               float(np.max(to_done)))}
 
-    return asyncio.run(run())
+    try:  # the load generator's loop: uvloop's where installed (less of the shared CPU)
+        import uvloop
+        loop_factory = uvloop.new_event_loop
+    except ImportError:
+        loop_factory = None
+    with asyncio.Runner(loop_factory=loop_factory) as runner:
+        return runner.run(run())
 
 
 def run_push(kind: str, args, templates: list[str], tmp: Path, logs: Path) -> dict:
@@ -322,7 +388,8 @@ def run_push(kind: str, args, templates: list[str], tmp: Path, logs: Path) -> di
         worker = Worker(env, logs / f"{kind}-push-worker.log") if kind == "postgres" else None
         try:
             push_phones(f"http://127.0.0.1:{PORT}", templates, 2)  # warm up
-            out = push_phones(f"http://127.0.0.1:{PORT}", templates, args.phones)
+            out = push_phones(f"http://127.0.0.1:{PORT}", templates, args.phones,
+                              server.proc.pid)
         finally:
             if worker:
                 worker.stop()
@@ -350,12 +417,14 @@ def push_main(args) -> None:
           f"process; quiet period {args.push_quiet:g} s, sweep every 5 s, one worker\n")
     names = {"sqlite": "SQLite, embedded worker", "postgres": "PostgreSQL+PostGIS, Redis"}
     print("| backend | messages (sent again) | accepted/s | latency median / p95 "
+          "| CPU a message: API / load generator "
           "| trips (last ones failed) | last message to done: min / median / max |")
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        lat, done = r["latency_ms"], r["to_done_s"]
+        lat, done, cpu = r["latency_ms"], r["to_done_s"], r["cpu_ms"]
         print(f"| {names[r['backend']]} | {r['messages']} ({r['resent']}) | {r['rate']:.0f} "
-              f"| {lat[0]:.0f} ms / {lat[1]:.0f} ms | {r['trips']} ({r['failed']}) "
+              f"| {lat[0]:.0f} ms / {lat[1]:.0f} ms | {cpu[0]:.2f} ms / {cpu[1]:.2f} ms "
+              f"| {r['trips']} ({r['failed']}) "
               f"| {done[0]:.1f} s / {done[1]:.1f} s / {done[2]:.1f} s |")
 
 

@@ -5,13 +5,16 @@ takes it out of the access log's lines."""
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import re
+import weakref
 from typing import Annotated
 
+import anyio
+import anyio.to_thread
 import orjson
 from fastapi import APIRouter, Path, Request, Response
-from fastapi.concurrency import run_in_threadpool
 from starlette.requests import ClientDisconnect
 
 from app.core.deps import RuntimeDep, SessionDep, SettingsDep
@@ -21,7 +24,6 @@ from app.core.errors import (
     PayloadTooLarge,
     error_response,
 )
-from app.core.jobs import commit_and_dispatch, rollback_and_drop
 from app.devices.deps import CurrentDevice
 from app.push import service
 from app.push.schemas import PushAccepted, PushUrl
@@ -85,26 +87,42 @@ def revoke_push_url(session: SessionDep, device: CurrentDevice) -> Response:
     return Response(status_code=204)
 
 
+#: Threads that store push messages at once in each API process, by database, unless
+#: PAVETRACE_PUSH_THREADS says: the work is mostly Python (one thread at a time under the
+#: GIL) and SQLite writes one transaction at a time, so that more threads there only wait on
+#: each other (the pool, the write lock, the GIL): 100 phones pushing on this 2-core machine
+#: (benchmarks/api.py --push) were taken at 297, 268 and 252 messages a second by 1, 2 and 8
+#: threads, which used 3.1, 3.6 and 3.9 ms of CPU a message. On PostgreSQL a thread also
+#: waits on the network for each statement, which others use.
+PUSH_THREADS = {"sqlite": 1, "postgresql": 4}
+_limiters: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _push_threads(runtime) -> anyio.CapacityLimiter:
+    """The limiter of this event loop's push threads (one per loop: a test client runs its
+    own)."""
+    loop = asyncio.get_running_loop()
+    limiter = _limiters.get(loop)
+    if limiter is None:
+        threads = runtime.settings.push_threads or PUSH_THREADS.get(
+            runtime.engine.dialect.name, 1)
+        limiter = _limiters[loop] = anyio.CapacityLimiter(threads)
+    return limiter
+
+
 Secret = Annotated[str, Path(min_length=1, max_length=200,
                              description="The secret of the device's push URL")]
 
 
 def _receive(runtime, secret: str, body: bytes, content_encoding: str | None) -> bytes:
-    """The message from its body to its stored answer, in a session of its own, committed
-    before it returns (the route's one hand-off to a thread: no database work on the event
-    loop, and no session dependency, whose opening and closing would be two more)."""
+    """The message from its body to its stored answer, committed before it returns (the
+    route's one hand-off to a thread: no database work on the event loop, and no session
+    dependency, whose opening and closing would be two more)."""
     settings = runtime.settings
     data = decode_transfer(body, content_encoding, settings,
                            limit=settings.push_max_message_bytes)
-    session = runtime.session_factory()
-    try:
-        accepted = service.push(session=session, secret=secret, data=data)
-        commit_and_dispatch(session, runtime.dispatcher)
-    except BaseException:
-        rollback_and_drop(session)
-        raise
-    finally:
-        session.close()
+    accepted = service.push(engine=runtime.engine, session_factory=runtime.session_factory,
+                            secret=secret, data=data)
     return orjson.dumps(accepted.model_dump())
 
 
@@ -142,7 +160,8 @@ async def push_message(request: Request, runtime: RuntimeDep, secret: Secret) ->
     except ClientDisconnect:  # nobody reads the answer; nothing was stored
         raise InvalidInput("The message ended before its body did (the phone went away); "
                            "nothing was stored.", field="body") from None
-    answer = await run_in_threadpool(_receive, runtime, secret, bytes(body),
-                                     request.headers.get("content-encoding"))
+    answer = await anyio.to_thread.run_sync(
+        _receive, runtime, secret, bytes(body), request.headers.get("content-encoding"),
+        limiter=_push_threads(runtime))
     # already the answer's JSON (PushAccepted's): not validated and serialized again
     return Response(answer, media_type="application/json")

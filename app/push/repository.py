@@ -129,7 +129,7 @@ def now(session: Session):
     return utcnow()
 
 
-def message_exists(session: Session, device_id: str, session_key: str,
+def message_exists(session: Session | Connection, device_id: str, session_key: str,
                    message_id: int) -> str | None:
     """The push session a stored message belongs to, or None."""
     return session.scalar(select(PushMessage.push_session_id).where(
@@ -156,7 +156,7 @@ def earlier_part_holding(session: Session, device_id: str, session_key: str, par
         .order_by(PushSession.part.desc()).limit(1))
 
 
-def count_repeat(session: Session, push_session_id: str) -> None:
+def count_repeat(session: Session | Connection, push_session_id: str) -> None:
     session.execute(update(PushSession).where(PushSession.id == push_session_id)
                     .values(repeats=PushSession.repeats + 1)
                     .execution_options(synchronize_session=False))

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from datetime import timedelta
 
 import orjson
+from sqlalchemy import Connection, Engine
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -256,39 +257,38 @@ def receive(*, session: Session, device: Device, msg: Incoming) -> PushAccepted:
                    "again.", field="sessionId")
 
 
-def _fast(session: Session, found: repository.Placement, msg: Incoming) -> PushAccepted | None:
-    """The common case in a few statements built once (no ORM object): the message of a part
-    still recording, not one that would make it too long, nor one of an earlier part. Stored
-    (INSERT ... ON CONFLICT DO NOTHING), the part extended, its trip's progress set; a repeat
-    counted. None when it is not the common case, or when the part was closed meanwhile
-    (nothing of it kept): :func:`receive` places it."""
+def _fast(conn: Connection, found: repository.Placement, msg: Incoming) -> PushAccepted | None:
+    """The common case, on a plain connection in a few statements built once (no session,
+    no ORM object): the message of a part still recording, not one that would make it too
+    long, nor one of an earlier part. Stored (INSERT ... ON CONFLICT DO NOTHING), the part
+    extended, its trip's progress set; a repeat counted. None when it is not the common case,
+    or when the part was closed meanwhile: the caller rolls back and :func:`receive` places
+    it."""
     if found.part_id is None or found.status != SessionStatus.recording \
             or (found.earlier_max_message_id is not None
                 and msg.message_id <= found.earlier_max_message_id) \
             or _too_long(min(found.first_time_ns, msg.first_ns),
                          max(found.last_time_ns, msg.last_ns)):
         return None
-    conn = session.connection()
     now = utcnow()
     if not repository.insert_message(conn, {
             "device_id": found.device_id, "session_key": msg.session_key,
             "message_id": msg.message_id, "push_session_id": found.part_id,
             "first_time_ns": msg.first_ns, "last_time_ns": msg.last_ns,
             "readings": msg.readings, "received_at": now, "data": message_blob(msg.columns)}):
-        stored_in = repository.message_exists(session, found.device_id, msg.session_key,
+        stored_in = repository.message_exists(conn, found.device_id, msg.session_key,
                                               msg.message_id)
         if stored_in != found.part_id:  # stored in another part, or dropped meanwhile
             return None
-        repository.count_repeat(session, stored_in)
+        repository.count_repeat(conn, stored_in)
         return PushAccepted(outcome="repeat", trip_id=found.trip_id, message_id=msg.message_id)
     span = repository.extend_part(conn, found.part_id, now=now, first_ns=msg.first_ns,
                                   last_ns=msg.last_ns, message_id=msg.message_id,
                                   samples=msg.samples)
-    if span is None:  # closed since the look-up: undone, placed by the slow path
-        session.rollback()
+    if span is None:  # closed since the look-up
         return None
     first, last, samples = span
-    trips_repository.set_progress(session, found.trip_id, duration_s=(last - first) / 1e9,
+    trips_repository.set_progress(conn, found.trip_id, duration_s=(last - first) / 1e9,
                                   samples=samples)
     return PushAccepted(outcome="stored", trip_id=found.trip_id, message_id=msg.message_id)
 
@@ -298,31 +298,45 @@ _NO_SUCH_URL = ("This push URL is not valid (revoked, replaced by a newer one, o
                 "issued); get one from POST /v1/devices/me/push-url.")
 
 
-def push(*, session: Session, secret: str, data: bytes) -> PushAccepted:
-    """One pushed message (its body, decoded), from the secret of its URL to its answer, in
-    the session's transaction (the caller commits before answering): 404 for a secret that
-    is not live (before any word on the body), 422 for a body that is not the app's.
-    The device and the session's latest part come in one query; the common case is stored
-    by :func:`_fast`, anything else by :func:`receive`."""
+def push(*, engine: Engine, session_factory: sessionmaker[Session], secret: str,
+         data: bytes) -> PushAccepted:
+    """One pushed message (its body, decoded), from the secret of its URL to its answer,
+    committed before it returns: 404 for a secret that is not live (before any word on the
+    body), 422 for a body that is not the app's. The device and the session's latest part
+    come in one query, and the common case is stored by :func:`_fast` in the same
+    transaction of a plain connection; anything else by :func:`receive`, in a session."""
     if len(secret) > 200:
         raise NotFound(_NO_SUCH_URL, field="secret")
     secret_hash = hash_token(secret)
     try:
         msg = read_message(data)
     except InvalidInput:
-        if repository.placement(session.connection(), secret_hash, "") is None:
-            raise NotFound(_NO_SUCH_URL, field="secret") from None
+        with engine.connect() as conn:
+            if repository.placement(conn, secret_hash, "") is None:
+                raise NotFound(_NO_SUCH_URL, field="secret") from None
         raise
-    found = repository.placement(session.connection(), secret_hash, msg.session_key)
-    if found is None:
-        raise NotFound(_NO_SUCH_URL, field="secret")
-    if msg.readings == 0:
-        return PushAccepted(outcome="empty", trip_id=None, message_id=msg.message_id)
-    accepted = _fast(session, found, msg)
-    if accepted is not None:
+    with engine.connect() as conn:
+        transaction = conn.begin()
+        try:
+            found = repository.placement(conn, secret_hash, msg.session_key)
+            if found is None:
+                raise NotFound(_NO_SUCH_URL, field="secret")
+            if msg.readings == 0:
+                accepted = PushAccepted(outcome="empty", trip_id=None,
+                                        message_id=msg.message_id)
+            else:
+                accepted = _fast(conn, found, msg)
+            if accepted is not None:
+                transaction.commit()
+                return accepted
+        finally:
+            if transaction.is_active:
+                transaction.rollback()
+    with session_factory() as session:
+        accepted = receive(session=session, device=session.get(Device, found.device_id),
+                           msg=msg)
+        session.commit()  # no job: a trip is queued by the sweep's close
         return accepted
-    device = session.get(Device, found.device_id)
-    return receive(session=session, device=device, msg=msg)
 
 
 # -- closing sessions (a step of the sweep) ------------------------------------------------

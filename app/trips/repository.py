@@ -3,7 +3,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import bindparam, delete, func, select, update
+from sqlalchemy import Connection, bindparam, delete, func, select, update
 from sqlalchemy.orm import Session
 
 from app.anomalies.models import Detection
@@ -29,10 +29,12 @@ _PROGRESS = (update(Trip.__table__)
              .values(duration_s=bindparam("duration_s"), samples=bindparam("samples")))
 
 
-def set_progress(session: Session, trip_id: str, *, duration_s: float, samples: int) -> None:
+def set_progress(session: Session | Connection, trip_id: str, *, duration_s: float,
+                 samples: int) -> None:
     """A trip still recording (pushed live): its duration and samples so far (a statement
-    built once, on the session's connection: each pushed message runs it)."""
-    session.connection().execute(_PROGRESS, {"trip_id": trip_id, "duration_s": duration_s,
+    built once, on the connection: each pushed message runs it)."""
+    conn = session.connection() if isinstance(session, Session) else session
+    conn.execute(_PROGRESS, {"trip_id": trip_id, "duration_s": duration_s,
                                              "samples": samples})
 
 
