@@ -28,8 +28,10 @@ is the quiet period the server runs with, included in that time; one worker).
 
 PostgreSQL and Redis are found at ``PAVETRACE_TEST_POSTGRES_URL`` and
 ``PAVETRACE_TEST_REDIS_URL`` (default: the machine's own, on 5432 and 6379; the
-benchmark creates and drops databases there, unlike the test suite, which starts
-throwaway servers of its own). Prints one table.
+benchmark creates and drops databases there), or, with ``--start-servers``, started for the
+run as the test suite starts its own (``tests/service/servers.py``: a throwaway PostgreSQL
+with PostGIS and a Redis on free ports, deleted at the end; that PostgreSQL runs with fsync
+off, as the tests' does). Prints one table.
 """
 
 from __future__ import annotations
@@ -720,6 +722,9 @@ def main() -> None:
     p.add_argument("--stretches", type=int, default=100_000,
                    help="roughness stretches inserted for --bbox-only")
     p.add_argument("--port", type=int, default=PORT, help="the server's port")
+    p.add_argument("--start-servers", action="store_true",
+                   help="start a throwaway PostgreSQL (PostGIS) and Redis for the run, as the "
+                   "tests do, instead of PAVETRACE_TEST_POSTGRES_URL and _REDIS_URL")
     p.add_argument("--push", action="store_true",
                    help="only Sensor Logger's HTTP Push: messages per second, time to done")
     p.add_argument("--phones", type=int, default=100)
@@ -729,6 +734,11 @@ def main() -> None:
                    help="PAVETRACE_PUSH_QUIET_S of the server (s)")
     args = p.parse_args()
     globals()["PORT"] = args.port
+    if args.start_servers and args.backend != "sqlite":
+        from tests.service.servers import SERVERS  # stopped (and deleted) at exit
+
+        globals()["PG_ADMIN_URL"] = SERVERS.postgres_admin_url()
+        globals()["REDIS_URL"] = SERVERS.redis_url()
     if args.merge_radius:
         merge_radius_study()
         return
