@@ -30,17 +30,19 @@ from __future__ import annotations
 import gzip
 import hashlib
 import logging
+import time
 import zlib
 from dataclasses import dataclass
 from datetime import timedelta
 
 import orjson
+from sqlalchemy import Connection, Engine
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.config import Settings
 from app.core.db import as_utc, database_now, utcnow
-from app.core.errors import Conflict, InvalidInput
+from app.core.errors import Conflict, InvalidInput, NotFound
 from app.devices.models import Device
 from app.devices.service import hash_token, new_token
 from app.engine.recording import MAX_DURATION_S
@@ -58,9 +60,14 @@ log = logging.getLogger(__name__)
 PUSH_PATH = "/v1/push/sensorlogger/"
 #: The ``source`` of a trip made of pushed messages.
 SOURCE = "sensorlogger-push"
-#: Sessions closed by one sweep at most (each in a transaction of its own); more wait for
-#: the next sweep, so that the sweep's other steps are never held up for long.
+#: Sessions one query of the sweep finds to close (each closed in a transaction of its own).
 CLOSE_BATCH = 20
+#: Seconds one sweep goes on closing due sessions, batch after batch (the sessions left wait
+#: for the next sweep): sessions that stop at once are closed as fast as they can be, not
+#: CLOSE_BATCH a sweep (1,000 phones stopping together, 20 every 5 s, waited over four
+#: minutes for their trips to be queued while the worker had nothing to do); the sweep's
+#: other steps wait this long at most, and the trips closed first this long for their jobs.
+CLOSE_BUDGET_S = 2.0
 #: The longest ``sessionId`` and ``deviceId`` kept (the app's are UUIDs, 36 characters).
 MAX_ID_CHARS = 100
 #: Attempts at placing a message when another process created or closed its session at the
@@ -84,13 +91,6 @@ def create_push_url(*, session: Session, device: Device) -> tuple[PushSecret, st
 
 def revoke_push_url(*, session: Session, device: Device) -> int:
     return repository.revoke_secrets(session, device.id, utcnow())
-
-
-def device_for_secret(*, session: Session, secret: str) -> Device | None:
-    """The device whose live push URL holds ``secret`` (None for a revoked device)."""
-    if len(secret) > 200:
-        return None
-    return repository.device_of_secret(session, hash_token(secret))
 
 
 # -- one message ------------------------------------------------------------------------------
@@ -263,6 +263,88 @@ def receive(*, session: Session, device: Device, msg: Incoming) -> PushAccepted:
                    "again.", field="sessionId")
 
 
+def _fast(conn: Connection, found: repository.Placement, msg: Incoming) -> PushAccepted | None:
+    """The common case, on a plain connection in a few statements built once (no session,
+    no ORM object): the message of a part still recording, not one that would make it too
+    long, nor one of an earlier part. Stored (INSERT ... ON CONFLICT DO NOTHING), the part
+    extended, its trip's progress set; a repeat counted. None when it is not the common case,
+    or when the part was closed meanwhile: the caller rolls back and :func:`receive` places
+    it."""
+    if found.part_id is None or found.status != SessionStatus.recording \
+            or (found.earlier_max_message_id is not None
+                and msg.message_id <= found.earlier_max_message_id) \
+            or _too_long(min(found.first_time_ns, msg.first_ns),
+                         max(found.last_time_ns, msg.last_ns)):
+        return None
+    now = utcnow()
+    if not repository.insert_message(conn, {
+            "device_id": found.device_id, "session_key": msg.session_key,
+            "message_id": msg.message_id, "push_session_id": found.part_id,
+            "first_time_ns": msg.first_ns, "last_time_ns": msg.last_ns,
+            "readings": msg.readings, "received_at": now, "data": message_blob(msg.columns)}):
+        stored_in = repository.message_exists(conn, found.device_id, msg.session_key,
+                                              msg.message_id)
+        if stored_in != found.part_id:  # stored in another part, or dropped meanwhile
+            return None
+        repository.count_repeat(conn, stored_in)
+        return PushAccepted(outcome="repeat", trip_id=found.trip_id, message_id=msg.message_id)
+    span = repository.extend_part(conn, found.part_id, now=now, first_ns=msg.first_ns,
+                                  last_ns=msg.last_ns, message_id=msg.message_id,
+                                  samples=msg.samples)
+    if span is None:  # closed since the look-up
+        return None
+    first, last, samples = span
+    trips_repository.set_progress(conn, found.trip_id, duration_s=(last - first) / 1e9,
+                                  samples=samples)
+    return PushAccepted(outcome="stored", trip_id=found.trip_id, message_id=msg.message_id)
+
+
+#: The answer to a push URL that holds no live secret.
+_NO_SUCH_URL = ("This push URL is not valid (revoked, replaced by a newer one, or never "
+                "issued); get one from POST /v1/devices/me/push-url.")
+
+
+def push(*, engine: Engine, session_factory: sessionmaker[Session], secret: str,
+         data: bytes) -> PushAccepted:
+    """One pushed message (its body, decoded), from the secret of its URL to its answer,
+    committed before it returns: 404 for a secret that is not live (before any word on the
+    body), 422 for a body that is not the app's. The device and the session's latest part
+    come in one query, and the common case is stored by :func:`_fast` in the same
+    transaction of a plain connection; anything else by :func:`receive`, in a session."""
+    if len(secret) > 200:
+        raise NotFound(_NO_SUCH_URL, field="secret")
+    secret_hash = hash_token(secret)
+    try:
+        msg = read_message(data)
+    except InvalidInput:
+        with engine.connect() as conn:
+            if repository.placement(conn, secret_hash, "") is None:
+                raise NotFound(_NO_SUCH_URL, field="secret") from None
+        raise
+    with engine.connect() as conn:
+        transaction = conn.begin()
+        try:
+            found = repository.placement(conn, secret_hash, msg.session_key)
+            if found is None:
+                raise NotFound(_NO_SUCH_URL, field="secret")
+            if msg.readings == 0:
+                accepted = PushAccepted(outcome="empty", trip_id=None,
+                                        message_id=msg.message_id)
+            else:
+                accepted = _fast(conn, found, msg)
+            if accepted is not None:
+                transaction.commit()
+                return accepted
+        finally:
+            if transaction.is_active:
+                transaction.rollback()
+    with session_factory() as session:
+        accepted = receive(session=session, device=session.get(Device, found.device_id),
+                           msg=msg)
+        session.commit()  # no job: a trip is queued by the sweep's close
+        return accepted
+
+
 # -- closing sessions (a step of the sweep) ------------------------------------------------
 
 def _notes(row: PushSession, messages: list[PushMessage]) -> list[str]:
@@ -319,26 +401,35 @@ def close_session(*, session: Session, push_session_id: str, settings: Settings)
 
 
 def close_due_sessions(*, session_factory: sessionmaker[Session], settings: Settings,
-                       limit: int = CLOSE_BATCH) -> list[str]:
-    """The sweep's push step: close the sessions that are due, each in its own transaction;
-    returns the ids of the trips whose jobs to send."""
-    with session_factory() as session:
-        now = database_now(session)
-        ids = repository.due(session, quiet_before=now - timedelta(
-            seconds=settings.push_quiet_s), limit=limit)
-        session.rollback()
-    queued = []
-    for push_session_id in ids:
+                       limit: int = CLOSE_BATCH, budget_s: float = CLOSE_BUDGET_S
+                       ) -> list[str]:
+    """The sweep's push step: close the sessions that are due, each in its own transaction,
+    ``limit`` at a time, batch after batch while some are due and ``budget_s`` has not run
+    out; returns the ids of the trips whose jobs to send."""
+    deadline = time.monotonic() + budget_s
+    queued: list[str] = []
+    tried: set[str] = set()
+    while True:
         with session_factory() as session:
-            try:
-                trip_id = close_session(session=session, push_session_id=push_session_id,
-                                        settings=settings)
-                session.commit()
-            except Exception:
-                session.rollback()
-                log.exception("push session part %s could not be closed; the next sweep "
-                              "tries again", push_session_id)
-                continue
-        if trip_id is not None:
-            queued.append(trip_id)
-    return queued
+            now = database_now(session)
+            ids = [i for i in repository.due(session, quiet_before=now - timedelta(
+                seconds=settings.push_quiet_s), limit=limit + len(tried)) if i not in tried]
+            session.rollback()
+        if not ids:
+            return queued
+        for push_session_id in ids[:limit]:
+            tried.add(push_session_id)
+            with session_factory() as session:
+                try:
+                    trip_id = close_session(session=session, push_session_id=push_session_id,
+                                            settings=settings)
+                    session.commit()
+                except Exception:
+                    session.rollback()
+                    log.exception("push session part %s could not be closed; the next sweep "
+                                  "tries again", push_session_id)
+                    continue
+            if trip_id is not None:
+                queued.append(trip_id)
+        if time.monotonic() >= deadline:
+            return queued
