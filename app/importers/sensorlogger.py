@@ -610,7 +610,8 @@ def _plain_readings(payload: list) -> PushColumns:
             for f, v in column.items():
                 if f != "time":
                     array = np.asarray(v)
-                    if array.dtype.kind not in "fi" or not np.isfinite(array).all():
+                    if (array.ndim != 1 or array.dtype.kind not in "fi"
+                            or not np.isfinite(array).all()):
                         raise _NotPlain
     except (_NotPlain, TypeError, KeyError, AttributeError, ValueError, OverflowError):
         raise _NotPlain from None

@@ -383,7 +383,18 @@ def close_session(*, session: Session, push_session_id: str, settings: Settings)
         row.status, row.closed_at = SessionStatus.closed, now
         repository.drop_messages(session, row.id)
         return None
-    export = push_export_zip([read_blob(m.data) for m in messages])
+    try:
+        export = push_export_zip([read_blob(m.data) for m in messages])
+    except (ValueError, TypeError, KeyError, zlib.error, orjson.JSONDecodeError) as exc:
+        # stored messages that cannot be put together (none should be: each was checked as
+        # it came); retrying at every sweep would hold this session, and the ones behind it,
+        # open for ever: the trip fails with a sentence and the session closes
+        trip.status, trip.error = TripStatus.failed, (
+            f"The pushed messages could not be put together into a recording ({exc}).")
+        repository.drop_messages(session, row.id)
+        row.status, row.closed_at = SessionStatus.closed, now
+        log.error("push session part %s: its messages could not be assembled: %s", row.id, exc)
+        return None
     session.add(TripUpload(
         trip_id=trip.id, content_type="application/zip",
         filename=f"sensorlogger-push-{row.session_key[:60]}-{row.part}.zip",

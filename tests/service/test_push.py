@@ -22,7 +22,7 @@ import pytest
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 
 from app.anomalies.geo import distance_m
 from app.fleet.phone import PushingPhone, unreliable_delivery
@@ -260,6 +260,9 @@ def test_messages_that_are_not_the_apps_are_refused_with_a_sentence(embedded):
             ("payload[0].time", "epoch nanoseconds"),
         json.dumps({**good, "payload": [{**reading, "values": {"x": "a", "y": 0, "z": 0}}]}
                    ).encode(): ("payload[0].x", "not a number"),
+        # a list where a number belongs: refused now, or it would break the session's close
+        json.dumps({**good, "payload": [{**reading, "values": {"x": [1], "y": 0, "z": 0}}]}
+                   ).encode(): ("payload[0].x", "not a number"),
     }
     for body, (field, words) in cases.items():
         r = embedded.post(path, content=body, headers={"Content-Type": "application/json"})
@@ -399,3 +402,29 @@ def test_pavetrace_serve_killed_between_messages_loses_nothing(tmp_path, drive, 
         if proc.poll() is None:
             proc.terminate()
             proc.wait(30)
+
+
+def test_a_session_whose_messages_cannot_be_assembled_fails_and_closes(embedded):
+    """Messages are checked as they come, so none should fail to assemble; one that does (a
+    stored blob broken here by hand) fails its trip with a sentence and closes its session,
+    rather than holding it, and the sessions behind it, open at every sweep."""
+    phone = PushingPhone(embedded, "broken store")
+    phone.push_url()
+    t0 = 1_767_225_600_000_000_000
+    message = {"messageId": 0, "sessionId": "broken", "payload": [
+        {"name": "accelerometer", "time": t0, "values": {"x": 0.0, "y": 0.0, "z": 9.8}}]}
+    trip_id = phone.push(message).json()["trip_id"]
+    factory = embedded.app.state.runtime.session_factory
+    with factory() as s:  # before the quiet period ends
+        part = s.scalar(select(PushSession.id).where(PushSession.trip_id == trip_id))
+        s.execute(update(PushMessage).where(PushMessage.push_session_id == part)
+                  .values(data=b"not zlib"))
+        s.commit()
+    failed = phone.wait(trip_id, timeout=60)
+    assert failed["status"] == "failed"
+    assert "could not be put together" in failed["error"]
+    assert _rows(embedded, PushMessage, push_session_id=part) == 0
+    # the next session of the phone goes on as usual, into a trip of its own
+    again = phone.push({**message, "sessionId": "after"}).json()
+    assert again["outcome"] == "stored"
+    assert again["trip_id"] != trip_id
