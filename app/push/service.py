@@ -30,7 +30,6 @@ from __future__ import annotations
 import gzip
 import hashlib
 import logging
-import time
 import zlib
 from dataclasses import dataclass
 from datetime import timedelta
@@ -60,14 +59,9 @@ log = logging.getLogger(__name__)
 PUSH_PATH = "/v1/push/sensorlogger/"
 #: The ``source`` of a trip made of pushed messages.
 SOURCE = "sensorlogger-push"
-#: Sessions one query of the sweep finds to close (each closed in a transaction of its own).
+#: Sessions closed by one sweep at most (each in a transaction of its own); more wait for
+#: the next sweep, so that the sweep's other steps are never held up for long.
 CLOSE_BATCH = 20
-#: Seconds one sweep goes on closing due sessions, batch after batch (the sessions left wait
-#: for the next sweep): sessions that stop at once are closed as fast as they can be, not
-#: CLOSE_BATCH a sweep (1,000 phones stopping together, 20 every 5 s, waited over four
-#: minutes for their trips to be queued while the worker had nothing to do); the sweep's
-#: other steps wait this long at most, and the trips closed first this long for their jobs.
-CLOSE_BUDGET_S = 2.0
 #: The longest ``sessionId`` and ``deviceId`` kept (the app's are UUIDs, 36 characters).
 MAX_ID_CHARS = 100
 #: Attempts at placing a message when another process created or closed its session at the
@@ -401,35 +395,26 @@ def close_session(*, session: Session, push_session_id: str, settings: Settings)
 
 
 def close_due_sessions(*, session_factory: sessionmaker[Session], settings: Settings,
-                       limit: int = CLOSE_BATCH, budget_s: float = CLOSE_BUDGET_S
-                       ) -> list[str]:
-    """The sweep's push step: close the sessions that are due, each in its own transaction,
-    ``limit`` at a time, batch after batch while some are due and ``budget_s`` has not run
-    out; returns the ids of the trips whose jobs to send."""
-    deadline = time.monotonic() + budget_s
-    queued: list[str] = []
-    tried: set[str] = set()
-    while True:
+                       limit: int = CLOSE_BATCH) -> list[str]:
+    """The sweep's push step: close the sessions that are due, each in its own transaction;
+    returns the ids of the trips whose jobs to send."""
+    with session_factory() as session:
+        now = database_now(session)
+        ids = repository.due(session, quiet_before=now - timedelta(
+            seconds=settings.push_quiet_s), limit=limit)
+        session.rollback()
+    queued = []
+    for push_session_id in ids:
         with session_factory() as session:
-            now = database_now(session)
-            ids = [i for i in repository.due(session, quiet_before=now - timedelta(
-                seconds=settings.push_quiet_s), limit=limit + len(tried)) if i not in tried]
-            session.rollback()
-        if not ids:
-            return queued
-        for push_session_id in ids[:limit]:
-            tried.add(push_session_id)
-            with session_factory() as session:
-                try:
-                    trip_id = close_session(session=session, push_session_id=push_session_id,
-                                            settings=settings)
-                    session.commit()
-                except Exception:
-                    session.rollback()
-                    log.exception("push session part %s could not be closed; the next sweep "
-                                  "tries again", push_session_id)
-                    continue
-            if trip_id is not None:
-                queued.append(trip_id)
-        if time.monotonic() >= deadline:
-            return queued
+            try:
+                trip_id = close_session(session=session, push_session_id=push_session_id,
+                                        settings=settings)
+                session.commit()
+            except Exception:
+                session.rollback()
+                log.exception("push session part %s could not be closed; the next sweep "
+                              "tries again", push_session_id)
+                continue
+        if trip_id is not None:
+            queued.append(trip_id)
+    return queued
