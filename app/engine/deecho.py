@@ -36,10 +36,35 @@ from app.engine.robust import robust_sigma
 REGULARISATION = 0.1
 #: Ratios searched by the refinement, relative to the median Peak2/Peak1.
 RATIO_SEARCH = np.linspace(0.85, 1.15, 7)
+#: Only features shorter than this share of the lag, at half their height, are
+#: paired with their echo: a longer one overlaps it.
+SHORT_SHARE = 0.5
+#: Where the lag was seen in the roughness, fewer feature pairs than this are too few
+#: for Peak2/Peak1 (a given wheelbase needs one), and :data:`UNSEPARATED_RATIO` is used.
+MIN_PAIRS = 3
 #: With a single feature pair, the autocorrelation must be at least this strong.
 LONE_PAIR_STRENGTH = 0.3
 #: Range of wheelbases searched when none is given (m): small cars to vans.
 WHEELBASE_RANGE_M = (1.9, 4.2)
+#: The road's own roughness as a second witness of the lag: the strong features and
+#: this much around them are left out, and at least ``ROUGHNESS_MIN_M`` of road must
+#: remain (a 5 to 10 s pass over one bump has too little road left to trust it).
+ROUGHNESS_GUARD_M = 5.0
+ROUGHNESS_MIN_M = 200.0
+#: The roughness's autocorrelation at the lag must be at least this, and this many
+#: times its scatter at lags of 6 to 30 m, for the lag to count (tuning seeds: a
+#: real echo gave 0.1 to 0.55 and 6 to 23 times the scatter).
+ROUGHNESS_MIN_STRENGTH = 0.1
+ROUGHNESS_MIN_SIGNIFICANCE = 6.0
+#: Where the features' and the roughness's lags differ by more than this (m), the
+#: roughness is believed: a hump longer than the wheelbase puts its own edges'
+#: correlation at lags near the wheelbase, the roughness has no such features.
+ROUGHNESS_OVERRULES_M = 0.15
+#: The echo ratio used where the lag is known but no feature shows its echo apart
+#: from itself (humps and tables longer than the wheelbase merge with their echo):
+#: on tuning seeds, the hump heights' error was least for ratios of 0.25 to 0.5 with
+#: the true wheelbase, whatever the mount; the features' own ratios are 0.2 to 1.6.
+UNSEPARATED_RATIO = 0.3
 
 
 @dataclass(frozen=True)
@@ -120,48 +145,108 @@ def estimate_echo(
     (2.7, 0.8)
     """
     r = local_residual(profile, spacing_m)
-    lo, hi = WHEELBASE_RANGE_M
-    if wheelbase_m is not None:
-        lo = hi = wheelbase_m
     mask = _strong_mask(r, spacing_m, 4.0, 1.0)
     # the slope of the strong features: its autocorrelation is as narrow as their
     # edges, so a 4 m hump's own width does not hide the echo's peak
     slope = np.gradient(r)
-    w = np.where(mask, slope, 0.0)
-    if not np.any(w):
+    if not mask.any():
         return EchoEstimate(wheelbase_m or float("nan"), 0.0, wheelbase_m is None, 0.0, 0)
-    n = w.size
-    nfft = 1 << int(np.ceil(np.log2(2 * n)))
-    # the strong features' slopes against the whole profile's: an echo weaker than
-    # the threshold still shows one lag behind its feature
-    ac = np.fft.irfft(np.conj(np.fft.rfft(w, nfft)) * np.fft.rfft(slope, nfft), nfft)[:n]
-    ac /= ac[0]
-    if wheelbase_m is None:
-        i_lo = max(2, int(np.floor(lo / spacing_m)))
-        i_hi = min(n - 2, int(np.ceil(hi / spacing_m)))
-        inner = np.arange(i_lo, i_hi + 1)
-        local = inner[(ac[inner] >= ac[inner - 1]) & (ac[inner] >= ac[inner + 1])]
-        if local.size == 0:
-            return EchoEstimate(float("nan"), 0.0, True, 0.0, 0)
-        i = int(local[np.argmax(ac[local])])
-        y0, y1, y2 = ac[i - 1], ac[i], ac[i + 1]
-        den = y0 - 2 * y1 + y2
-        frac = 0.5 * (y0 - y2) / den if den < 0 else 0.0
-        lag_m = (i + float(np.clip(frac, -0.5, 0.5))) * spacing_m
-        strength = float(ac[i])
+    if wheelbase_m is not None:
+        lag_m, strength = wheelbase_m, _correlation_at(mask, slope, wheelbase_m / spacing_m)
+        trusted = True
     else:
-        lag_m = wheelbase_m
-        strength = float(np.interp(wheelbase_m / spacing_m, np.arange(n), ac))
-    if strength < min_strength:
+        lag_m, strength = _features_lag(mask, slope, spacing_m)
+        rough = _roughness_lag(mask, slope, r != 0.0, spacing_m)
+        trusted = rough is not None
+        if trusted and (not np.isfinite(lag_m) or strength < min_strength
+                        or abs(lag_m - rough[0]) > ROUGHNESS_OVERRULES_M):
+            lag_m, strength = rough
+        elif not np.isfinite(lag_m):
+            return EchoEstimate(float("nan"), 0.0, True, 0.0, 0)
+    if strength < min_strength and not trusted:
         return EchoEstimate(lag_m, 0.0, wheelbase_m is None, strength, 0)
     ratio, fronts = _peak_ratio(r, spacing_m, lag_m)
-    if wheelbase_m is None and len(fronts) < 2 and strength < LONE_PAIR_STRENGTH:
+    if trusted and len(fronts) < (1 if wheelbase_m is not None else MIN_PAIRS):
+        # the lag is known, but too few strong features stand apart from their echo
+        # to measure Peak2/Peak1 (humps and tables longer than the lag merge with it,
+        # and a few small features on their shoulders are no measure)
+        return EchoEstimate(lag_m, UNSEPARATED_RATIO, wheelbase_m is None, strength,
+                            len(fronts))
+    if not trusted and len(fronts) < 2 and strength < LONE_PAIR_STRENGTH:
         # one pair of features a plausible wheelbase apart is no proof of an echo
         return EchoEstimate(lag_m, 0.0, True, strength, len(fronts))
     if ratio > 0 and refine:
         lag_m, ratio = _refine(r, spacing_m, lag_m, ratio, fronts,
-                               search_m=0.3 if wheelbase_m is None else 0.0)
+                               search_m=0.0 if wheelbase_m is not None else 0.3)
     return EchoEstimate(lag_m, ratio, wheelbase_m is None, strength, len(fronts))
+
+
+def _cross_correlation(mask: np.ndarray, slope: np.ndarray) -> np.ndarray:
+    """The strong features' slopes against the whole profile's, normalised at lag 0:
+    an echo weaker than the threshold still shows one lag behind its feature."""
+    w = np.where(mask, slope, 0.0)
+    n = w.size
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    ac = np.fft.irfft(np.conj(np.fft.rfft(w, nfft)) * np.fft.rfft(slope, nfft), nfft)[:n]
+    return ac / ac[0]
+
+
+def _correlation_at(mask: np.ndarray, slope: np.ndarray, lag: float) -> float:
+    ac = _cross_correlation(mask, slope)
+    return float(np.interp(lag, np.arange(ac.size), ac))
+
+
+def _highest_peak(ac: np.ndarray, spacing_m: float) -> tuple[float, float]:
+    """The highest local maximum of ``ac`` within :data:`WHEELBASE_RANGE_M`, between
+    grid points by a parabola: (lag m, value); (NaN, 0) when there is none."""
+    lo, hi = WHEELBASE_RANGE_M
+    i_lo = max(2, int(np.floor(lo / spacing_m)))
+    i_hi = min(ac.size - 2, int(np.ceil(hi / spacing_m)))
+    if i_hi < i_lo:
+        return float("nan"), 0.0
+    inner = np.arange(i_lo, i_hi + 1)
+    local = inner[(ac[inner] >= ac[inner - 1]) & (ac[inner] >= ac[inner + 1])]
+    if local.size == 0:
+        return float("nan"), 0.0
+    i = int(local[np.argmax(ac[local])])
+    return _vertex(np.arange(ac.size) * spacing_m, -ac, i), float(ac[i])
+
+
+def _features_lag(mask: np.ndarray, slope: np.ndarray, spacing_m: float) -> tuple[float, float]:
+    """The lag (m) at which the strong features' slopes meet themselves again, and
+    the normalised correlation there."""
+    return _highest_peak(_cross_correlation(mask, slope), spacing_m)
+
+
+def _roughness_lag(mask: np.ndarray, slope: np.ndarray, inside: np.ndarray,
+                   spacing_m: float) -> tuple[float, float] | None:
+    """The lag (m) in the road's own roughness, away from the strong features, and its
+    autocorrelation there; None when too little road is left or the peak does not
+    stand out (:data:`ROUGHNESS_MIN_STRENGTH`, :data:`ROUGHNESS_MIN_SIGNIFICANCE`).
+
+    The slope of an ISO 8608 road of waviness 2 is white noise, so its
+    autocorrelation is a narrow peak at 0 and, through the two axles, a second one
+    at the wheelbase (of height ``r / (1 + r^2)`` for an echo ratio ``r``); a hump
+    longer than the wheelbase, whose edges correlate at lags near it, is left out.
+    """
+    guard = int(round(ROUGHNESS_GUARD_M / spacing_m))
+    near = ndimage.binary_dilation(mask, iterations=guard)
+    keep = inside & ~near
+    if keep.sum() * spacing_m < ROUGHNESS_MIN_M:
+        return None
+    w = np.where(keep, slope, 0.0)
+    n = w.size
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    spec = np.fft.rfft(w, nfft)
+    ac = np.fft.irfft(spec.real ** 2 + spec.imag ** 2, nfft)[:n]
+    ac /= ac[0]
+    lag_m, value = _highest_peak(ac, spacing_m)
+    far = ac[int(6.0 / spacing_m) : int(30.0 / spacing_m)]
+    if not np.isfinite(lag_m) or far.size < 2:
+        return None
+    if value < ROUGHNESS_MIN_STRENGTH or value < ROUGHNESS_MIN_SIGNIFICANCE * np.std(far):
+        return None
+    return lag_m, value
 
 
 def _refine(r: np.ndarray, spacing_m: float, lag_m: float, ratio: float, fronts: list[int],
@@ -245,12 +330,25 @@ def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, l
             strongest = before[np.argmax(np.abs(before))]
             if abs(strongest) > 0.5 * a[p] and np.sign(strongest) == np.sign(r[p]):
                 continue
+        # a feature longer than half the lag merges with its echo (a hump or a table
+        # and its echo make one plateau, whose ends are no Peak1 and Peak2)
+        if _half_width(r, p) > SHORT_SHARE * lag:
+            continue
         if np.sign(p2) == np.sign(r[p]) and abs(p2) > 0.2 * a[p]:
             ratios.append(abs(p2) / a[p])
             fronts.append(int(p))
     if not ratios:
         return 0.0, []
     return float(np.median(ratios)), fronts
+
+
+def _half_width(r: np.ndarray, p: int) -> int:
+    """How many grid points around ``p`` the residual stays beyond half of ``r[p]``."""
+    half = 0.5 * r[p]
+    beyond = (r > half) if r[p] > 0 else (r < half)
+    left = np.flatnonzero(~beyond[:p][::-1])
+    right = np.flatnonzero(~beyond[p:])
+    return int((left[0] if left.size else p) + (right[0] if right.size else r.size - p))
 
 
 def wiener_regularisation(ratio: float) -> float:

@@ -127,6 +127,13 @@ class DetectionSettings:
     #: that passed the other rules rose 3.5 to 4.2 cm over 5 to 7.3 m.
     hump_m: float = 4.5
     min_hump_height_m: float = 0.045
+    #: Longer than ``table_m``, only a speed table (built 7.6 to 10 cm high, ITE's
+    #: 22-foot table), measured long by the profile: such a feature must rise
+    #: ``min_table_height_m``. On the realistic tuning trips 0 to 159, the 15 true
+    #: tables and humps measured over 8.4 m rose 7.7 to 11.7 cm, the 5 false
+    #: features that long (the road's waves, a pocket's rocking) 4.5 to 4.7 cm.
+    table_m: float = 8.4
+    min_table_height_m: float = 0.06
     #: ... and stand ``long_snr`` sigmas above the road's own excursions at its
     #: length: the same measure (the profile against the line across its sides)
     #: taken everywhere within ``noise_window_m`` of it, on a sub-grid of
@@ -188,6 +195,13 @@ class DetectionSettings:
     #: metal bumps gave 5 to 10 m/s^2 peak to peak. Weaker impacts still confirm
     #: a profile event.
     min_jolt_mps2: float = 2.0
+    #: ... or when both axles hit it a wheelbase apart, which only a road feature
+    #: does, and its strength reaches this, however soft the phone's mount: a
+    #: pocket's cushion takes most of a 12 m/s pothole's jolt away (realistic
+    #: tuning trips 0 to 159: 3 cm potholes at 12 m/s in pockets gave jolts of 1.2
+    #: to 2 m/s^2 at strengths of 3.4 to 7.2; the paired impacts away from any
+    #: feature that were that soft reached 3.1, and 4.1 once).
+    soft_pair_strength: float = 4.0
     #: A feature the profile alone found must have been felt: a smooth bump of
     #: height h and length L crossed at speed v moves the wheel with a peak
     #: acceleration of about h (2 pi v / L)^2 / 2 (a raised cosine's), and the body
@@ -218,6 +232,9 @@ class DetectionSettings:
     #: ... provided the profile shows an excursion of the impact's sign there at
     #: least this share of the event's own height.
     impact_type_share: float = 0.25
+    #: An impact alone takes the sign opposite to its first swing when the profile's
+    #: excursion of that sign near it is less than this share of the opposite one's.
+    impact_sign_share: float = 0.7
     impact: ImpactSettings = field(default_factory=ImpactSettings)
 
 
@@ -516,6 +533,7 @@ def find_events(
                 or length < s.min_length_m or length > s.max_length_m
                 or (h < 0 and length > s.max_pothole_length_m)
                 or (length > s.hump_m and abs(h) < s.min_hump_height_m)
+                or (length > s.table_m and abs(h) < s.min_table_height_m)
                 or (length > s.long_m and (abs(h) < s.min_long_height_m or abs(h) < s.long_snr
                                            * road_sigma(x, lo2, hi2, length, dx, usable, s)))):
             continue
@@ -727,7 +745,7 @@ def find_anomalies(
     sigma = local_sigma(resid, usable, dx, s.noise_window_m, step_m=s.noise_step_m)
     slack = s.match_slack_m + s.match_slack_s * np.nan_to_num(profile.speed_mps)
     hits = _hits(vertical, odo, grid, usable, lag if lag is not None else s.default_wheelbase_m, s)
-    strong = [h for h in hits if h.impact.peak_mps2 >= s.min_jolt_mps2]
+    strong = [h for h in hits if _felt_hard(h.impact, s)]
     events = find_events(resid, sigma, usable, dx, s, lag_m=lag, profile=x,
                          impacts_m=[h.s_m - grid[0] for h in strong],
                          impact_signs=[h.impact.first_sign for h in strong], slack_m=slack)
@@ -757,7 +775,7 @@ def find_anomalies(
         if claimed[j]:
             continue
         h = hits[j]
-        if h.impact.peak_mps2 < s.min_jolt_mps2:
+        if not _felt_hard(h.impact, s):
             continue
         k = int(round(slack[h.index] / dx))
         near = [i for i, g in enumerate(hits) if abs(g.index - h.index) <= k
@@ -767,6 +785,13 @@ def find_anomalies(
                                    usable))
     return tuple(sorted((a for a in out if a is not None and _felt(a, s)),
                         key=lambda a: a.centre_m))
+
+
+def _felt_hard(impact: Impact, s: DetectionSettings) -> bool:
+    """Whether an impact is one the car felt (``min_jolt_mps2``), or a strong one both
+    axles hit a wheelbase apart (``soft_pair_strength``)."""
+    return impact.peak_mps2 >= s.min_jolt_mps2 or (
+        np.isfinite(impact.t_rear) and impact.strength >= s.soft_pair_strength)
 
 
 def _felt(a: Anomaly, s: DetectionSettings) -> bool:
@@ -843,13 +868,26 @@ def _impact_anomaly(h: _Hit, x, resid, sigma, profile: Profile, s: DetectionSett
     speed = float(profile.speed_mps[h.index])
     k = max(1, int(round((s.match_slack_m + s.match_slack_s * speed) / dx)))
     a, b = max(0, h.index - k), min(n, h.index + k + 1)
+
+    def excursion(sign: float):
+        """The profile's excursion of this sign near the impact, if short enough."""
+        p = a + int(np.argmax(sign * resid[a:b]))
+        lo, hi = _walk(sign * resid, p, s.edge_fraction * max(sign * resid[p], 0.0),
+                       int(round(s.max_length_m / dx)))
+        got = measure(x, lo, hi, sign, dx, s)
+        return got if got is not None and (got[2] - got[0] + 1) * dx <= s.impact_max_length_m \
+            else None
+
     sign = float(h.impact.first_sign)
-    p = a + int(np.argmax(sign * resid[a:b]))
-    lo, hi = _walk(sign * resid, p, s.edge_fraction * max(sign * resid[p], 0.0),
-                   int(round(s.max_length_m / dx)))
-    got = measure(x, lo, hi, sign, dx, s)
+    got, other = excursion(sign), excursion(-sign)
+    if got is not None and other is not None \
+            and abs(got[3]) < s.impact_sign_share * abs(other[3]):
+        # the first swing said one thing, the profile plainly the other: a cushion
+        # (a pocket, a soft holder) smooths a wheel's drop into a hole away, and
+        # the far edge's hit is then the first big swing
+        sign, got = -sign, other
     shortest = resolvable_length_m(speed, _rate(vertical), s)
-    if got is not None and (got[2] - got[0] + 1) * dx <= s.impact_max_length_m:
+    if got is not None:
         lo, pk, hi, height = got
         length = feature_length_m(x, lo, pk, hi, height, dx, s)
         resolved = length >= shortest

@@ -105,9 +105,9 @@ class EngineConfig:
     roughness_pad_m: float = 200.0
     #: The profile's amplitude over the road's in that band: the median over 80
     #: simulated trips (ISO 8608 classes A to D, 8 to 20 m/s, five mounts) on seeds
-    #: apart from the benchmark's (``python benchmarks/roughness.py --survey``: 0.92,
-    #: p10 0.75, p90 1.18; a phone on a compliant holder 0.77, in a pocket 1.16).
-    roughness_band_gain: float = 0.92
+    #: apart from the benchmark's (``python benchmarks/roughness.py --survey``: 0.96,
+    #: p10 0.73, p90 1.22; a phone on a compliant holder 0.77, in a pocket 1.22).
+    roughness_band_gain: float = 0.96
     orientation: OrientationSettings = field(default_factory=OrientationSettings)
     odometry: OdometrySettings = field(default_factory=OdometrySettings)
     vehicle: VehicleSettings = field(default_factory=VehicleSettings)

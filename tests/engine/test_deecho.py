@@ -79,3 +79,34 @@ def test_gaps_are_left_alone():
     out = deecho(seen, DX, 2.7, 0.8)
     assert np.isnan(out[3000:3200]).all()
     assert np.isfinite(out[:3000]).all()
+
+
+def _rough(rng, length_m):
+    """Roughness whose slope is white (an ISO 8608 road of waviness 2), 4 mm a metre."""
+    return 0.004 * np.cumsum(rng.standard_normal(int(length_m / DX))) * np.sqrt(DX)
+
+
+def _hump(s, centre, length, height):
+    """A raised cosine ``length`` long."""
+    u = np.clip((s - centre) / length, -0.5, 0.5)
+    return height * 0.5 * (1 + np.cos(2 * np.pi * u))
+
+
+@pytest.mark.parametrize(("wheelbase", "ratio"), [(2.5, 0.4), (2.9, 0.9)])
+def test_on_a_road_of_long_humps_the_roughness_gives_the_lag(wheelbase, ratio):
+    """Humps of 4.5 to 7 m, longer than the wheelbase, merge with their echo and correlate
+    with themselves near the wheelbase; the road's own roughness between them still
+    shows the lag, and with no feature standing apart from its echo the ratio is the
+    one for unseparated features."""
+    from app.engine.deecho import UNSEPARATED_RATIO
+
+    rng = np.random.default_rng(int(wheelbase * 10))
+    road = _rough(rng, 1200.0)
+    s = np.arange(road.size) * DX
+    for centre, length in [(150, 4.5), (420, 6.7), (700, 5.5), (1000, 7.0)]:
+        road = road + _hump(s, centre, length, 0.08)
+    e = estimate_echo(_echoed(road, wheelbase, ratio), DX)
+    assert e.lag_m == pytest.approx(wheelbase, abs=0.1)
+    assert e.ratio == UNSEPARATED_RATIO
+    # the same road seen by one axle (a quarter car): no echo in the roughness either
+    assert estimate_echo(road, DX).ratio == 0.0

@@ -219,3 +219,59 @@ def test_a_shape_the_car_did_not_feel_is_no_anomaly():
     assert _felt(bump(0.65, speed=2.0), s)  # at a crawl a hump is barely felt: kept
     assert _felt(bump(0.65, by="both"), s)  # an impact was felt there
     assert _felt(bump(float("nan")), s)  # nothing measured: nothing to hold against it
+
+
+def test_a_feature_longer_than_any_table_must_rise_like_one():
+    """Over 8.4 m only a speed table, measured long, is a feature: it must rise 6 cm.
+    A wave of 4.6 cm measured 9.8 m long (the road's, or a pocket's rocking) is none;
+    an 8 cm excursion as long (an 8 m table the profile lengthened) is a speed bump."""
+    rng = np.random.default_rng(12)
+    s = np.arange(0.0, 400.0, DX)
+    u = lambda c, length: np.clip((s - c) / length, -0.5, 0.5)  # noqa: E731
+    wave = lambda c, length, h: h * 0.5 * (1 + np.cos(2 * np.pi * u(c, length)))  # noqa: E731
+    for height, expected in [(0.046, []), (0.08, ["speed_bump"])]:
+        elevation = 0.001 * rng.standard_normal(s.size) + wave(200.0, 13.0, height)
+        found = find_anomalies(_profile(elevation, 8.0), np.ones(s.size, bool), [],
+                               _Odometry(8.0), echo_lag_m=None, front_offset_m=0.0)
+        assert [a.type for a in found] == expected
+        assert all(a.length_m > 8.4 for a in found)
+
+
+def test_both_axles_hitting_softly_is_a_feature_one_soft_hit_is_not():
+    """A pocket's cushion takes most of a pothole's jolt away: 1.5 m/s^2, under the
+    2 m/s^2 an impact alone needs. Hit by both axles a wheelbase apart, well above the
+    quiet road's floor, it is a feature; the same soft hit once is not."""
+    rng = np.random.default_rng(8)
+    speed = 12.0
+    s = np.arange(0.0, 400.0, DX)
+    elevation = 0.001 * rng.standard_normal(s.size) - 0.01 * np.exp(-(((s - 200.2) / 0.2) ** 2))
+    usable = np.ones(s.size, bool)
+    both = _vertical(400.0 / speed, [(200.0 / speed, -1.5), ((200.0 + 2.7) / speed, -1.4)],
+                     rng, noise=0.05)
+    found = find_anomalies(_profile(elevation, speed), usable, both, _Odometry(speed),
+                           echo_lag_m=2.7, front_offset_m=0.0)
+    assert [(a.type, a.detected_by) for a in found] in ([("pothole", "impact")],
+                                                        [("pothole", "both")])
+    assert found[0].severity_mps2 < DetectionSettings().min_jolt_mps2
+    once = _vertical(400.0 / speed, [(200.0 / speed, -1.5)], rng, noise=0.05)
+    flat = 0.001 * rng.standard_normal(s.size)
+    assert find_anomalies(_profile(flat, speed), usable, once, _Odometry(speed),
+                          echo_lag_m=2.7, front_offset_m=0.0) == ()
+
+
+def test_an_impact_whose_first_swing_the_profile_plainly_contradicts_takes_the_profile():
+    """A cushion smooths a wheel's drop into a hole away, so the far edge's hit comes
+    first and swings up; where the profile shows a dip several times the rise near the
+    impact, the anomaly is a pothole."""
+    rng = np.random.default_rng(3)
+    speed = 12.0
+    s = np.arange(0.0, 400.0, DX)
+    dip = lambda c, h: h * np.exp(-(((s - c) / 0.2) ** 2))  # noqa: E731
+    hits = [(200.0 / speed, 6.0), ((200.0 + 2.7) / speed, 5.0)]  # first swings up
+    for profile_shape, expected in [(dip(200.4, -0.012) + dip(201.0, 0.002), "pothole"),
+                                    (dip(200.4, -0.004) + dip(201.0, 0.004), "speed_bump")]:
+        elevation = 0.0005 * rng.standard_normal(s.size) + profile_shape
+        found = find_anomalies(_profile(elevation, speed), np.ones(s.size, bool),
+                               _vertical(400.0 / speed, hits, rng), _Odometry(speed),
+                               echo_lag_m=2.7, front_offset_m=0.0)
+        assert [a.type for a in found] == [expected]
