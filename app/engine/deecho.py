@@ -230,7 +230,7 @@ def _roughness_lag(mask: np.ndarray, slope: np.ndarray, inside: np.ndarray,
     longer than the wheelbase, whose edges correlate at lags near it, is left out.
     """
     guard = int(round(ROUGHNESS_GUARD_M / spacing_m))
-    near = ndimage.binary_dilation(mask, iterations=guard)
+    near = ndimage.maximum_filter1d(mask, size=2 * guard + 1)
     keep = inside & ~near
     if keep.sum() * spacing_m < ROUGHNESS_MIN_M:
         return None
