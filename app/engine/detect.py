@@ -202,6 +202,13 @@ class DetectionSettings:
     #: to 2 m/s^2 at strengths of 3.4 to 7.2; the paired impacts away from any
     #: feature that were that soft reached 3.1, and 4.1 once).
     soft_pair_strength: float = 4.0
+    #: An impact that no profile event confirms becomes an anomaly of its own only at
+    #: this strength (``ImpactSettings.threshold`` finds it, and a weaker one still
+    #: confirms an event): on the realistic tuning trips 0 to 159, the 13 impacts
+    #: alone that were no feature reached 2.6 to 3.5, 12 of them a phone in a
+    #: compliant holder, whose resonance rings on; 6 of the 124 at features were that
+    #: weak (3 cm potholes at 12 m/s on soft mounts).
+    alone_strength: float = 3.6
     #: A feature the profile alone found must have been felt: a smooth bump of
     #: height h and length L crossed at speed v moves the wheel with a peak
     #: acceleration of about h (2 pi v / L)^2 / 2 (a raised cosine's), and the body
@@ -775,7 +782,7 @@ def find_anomalies(
         if claimed[j]:
             continue
         h = hits[j]
-        if not _felt_hard(h.impact, s):
+        if not _felt_hard(h.impact, s) or h.impact.strength < s.alone_strength:
             continue
         k = int(round(slack[h.index] / dx))
         near = [i for i, g in enumerate(hits) if abs(g.index - h.index) <= k
