@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from app.engine.detect import baseline
+from app.engine.detect import residual
 from app.engine.robust import robust_sigma
 
 #: Wiener regularisation of the echo's inverse, relative to the smallest
@@ -64,11 +64,10 @@ class EchoEstimate:
 
 
 def local_residual(profile: np.ndarray, spacing_m: float) -> np.ndarray:
-    """The profile minus its local baseline (:func:`app.engine.detect.baseline`); 0 in gaps."""
-    finite = np.isfinite(profile)
-    if not finite.any():
+    """The profile minus its local baseline (:func:`app.engine.detect.residual`); 0 in gaps."""
+    if not np.isfinite(profile).any():
         return np.zeros(profile.size)
-    return np.where(finite, profile - baseline(profile, spacing_m), 0.0)
+    return residual(profile, spacing_m)
 
 
 def _residual_sigma(r: np.ndarray) -> float:

@@ -39,7 +39,7 @@ from scipy import ndimage
 from app.engine.impact import Impact, ImpactSettings, find_impacts
 from app.engine.orientation import VerticalSignal
 from app.engine.results import Anomaly, Profile
-from app.engine.robust import MAD_TO_SIGMA, robust_sigma
+from app.engine.robust import MAD_TO_SIGMA, robust_sigma, runs
 
 #: The moving median's window (m) of :func:`baseline` by default (the deechoing's
 #: residual uses it too): more than twice the common features (humps up to 4 m).
@@ -237,15 +237,31 @@ class Detection:
 
 def _coarse_filter(x: np.ndarray, step: int, size: int, fn) -> np.ndarray:
     coarse = fn(x[::step], size=max(3, size | 1), mode="nearest")
-    return np.interp(np.arange(x.size), np.arange(0, x.size, step)[: coarse.size], coarse)
+    return _from_coarse(coarse, step, x.size)
+
+
+def _from_coarse(coarse: np.ndarray, step: int, n: int) -> np.ndarray:
+    """Values on the sub-grid of every ``step``-th point, interpolated back to all ``n``."""
+    # float indices: np.interp would otherwise convert a full-length copy of them
+    return np.interp(np.arange(n, dtype=float), np.arange(0, n, step, dtype=float)[: coarse.size],
+                     coarse)
 
 
 def _fill_gaps(profile: np.ndarray) -> np.ndarray:
-    finite = np.isfinite(profile)
-    x = np.array(profile, dtype=float)
-    if not finite.all():
-        idx = np.arange(x.size)
-        x[~finite] = np.interp(idx[~finite], idx[finite], x[finite]) if finite.any() else 0.0
+    """The profile with its gaps (NaN) bridged linearly and held at the ends (0 when all
+    NaN): a copy when there are gaps, the profile itself when there are none."""
+    x = np.asarray(profile, dtype=float)
+    finite = np.isfinite(x)
+    if finite.all():
+        return x
+    x = x.copy()
+    if not finite.any():
+        x[:] = 0.0
+        return x
+    for a, b in runs(~finite):
+        # a gap lies between two finite neighbours (one at either end of the profile)
+        ends = [i for i in (a - 1, b) if 0 <= i < x.size]
+        x[a:b] = np.interp(np.arange(a, b, dtype=float), ends, x[ends])
     return x
 
 
@@ -265,11 +281,20 @@ def baseline(profile: np.ndarray, spacing_m: float, window_m: float = BASELINE_W
     >>> bool(abs(b[1000] - 0.001 * s[1000]) < 0.002)
     True
     """
-    x = _fill_gaps(profile)
     step = max(1, int(round(step_m / spacing_m)))
-    med = _coarse_filter(x, step, int(round(window_m / (spacing_m * step))), ndimage.median_filter)
+    med = _coarse_filter(_fill_gaps(profile), step, int(round(window_m / (spacing_m * step))),
+                         ndimage.median_filter)
     smooth = max(1, int(round(smooth_m / spacing_m)))
     return ndimage.uniform_filter1d(med, smooth, mode="nearest")
+
+
+def residual(profile: np.ndarray, spacing_m: float, window_m: float = BASELINE_WINDOW_M, *,
+             step_m: float = 0.1, smooth_m: float = 2.0) -> np.ndarray:
+    """The profile minus its :func:`baseline` (same arguments); 0 in gaps (NaN)."""
+    r = baseline(profile, spacing_m, window_m, step_m=step_m, smooth_m=smooth_m)
+    np.subtract(profile, r, out=r)
+    r[~np.isfinite(profile)] = 0.0
+    return r
 
 
 def local_sigma(residual: np.ndarray, usable: np.ndarray, spacing_m: float,
@@ -277,15 +302,16 @@ def local_sigma(residual: np.ndarray, usable: np.ndarray, spacing_m: float,
     """Moving robust standard deviation of the usable residual: ``MAD_TO_SIGMA``
     times the moving median of |residual| (the residual's median is zero by
     construction), over ``window_m`` on a ``step_m`` sub-grid."""
-    a = np.where(usable, np.abs(residual), np.nan)
     step = max(1, int(round(step_m / spacing_m)))
-    coarse = a[::step]
+    coarse = np.where(usable[::step], np.abs(residual[::step]), np.nan)
     good = np.isfinite(coarse)
     fill = np.nanmedian(coarse) if good.any() else 0.0
     coarse = np.where(good, coarse, fill)
     size = max(3, int(round(window_m / (spacing_m * step))) | 1)
     med = ndimage.median_filter(coarse, size=size, mode="nearest")
-    return MAD_TO_SIGMA * np.interp(np.arange(a.size), np.arange(0, a.size, step)[: med.size], med)
+    sigma = _from_coarse(med, step, residual.size)
+    sigma *= MAD_TO_SIGMA
+    return sigma
 
 
 def _confidence(excess: float, offset: float, scale: float) -> float:
@@ -721,9 +747,9 @@ def find_anomalies(
     if not usable.any():
         return ()
     lag = echo_lag_m if echo_lag_m is not None and np.isfinite(echo_lag_m) else None
+    resid = residual(e, dx, s.baseline_window_m, step_m=s.baseline_step_m,
+                     smooth_m=s.baseline_smooth_m)
     x = _fill_gaps(e)
-    resid = np.where(finite, x - baseline(x, dx, s.baseline_window_m, step_m=s.baseline_step_m,
-                                          smooth_m=s.baseline_smooth_m), 0.0)
     sigma = local_sigma(resid, usable, dx, s.noise_window_m, step_m=s.noise_step_m)
     slack = s.match_slack_m + s.match_slack_s * np.nan_to_num(profile.speed_mps)
     hits = _hits(vertical, odo, grid, usable, lag if lag is not None else s.default_wheelbase_m, s)

@@ -31,10 +31,15 @@ def robust_sigma(x: np.ndarray) -> float:
     2.0
     """
     x = np.asarray(x, dtype=float)
-    x = x[np.isfinite(x)]
+    finite = np.isfinite(x)
+    if not finite.all():
+        x = x[finite]
     if x.size == 0:
         return 0.0
-    return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x))))
+    deviation = x - np.median(x)
+    np.abs(deviation, out=deviation)
+    # the deviation is this function's own: the median may reorder it in place
+    return float(MAD_TO_SIGMA * np.median(deviation, overwrite_input=True))
 
 
 def runs(mask: np.ndarray, offset: int = 0) -> list[tuple[int, int]]:
