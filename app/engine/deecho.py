@@ -28,7 +28,7 @@ import numpy as np
 from scipy import ndimage
 
 from app.engine.detect import residual
-from app.engine.robust import robust_sigma
+from app.engine.robust import robust_sigma, runs
 
 #: Wiener regularisation of the echo's inverse, relative to the smallest
 #: |H|^2 = ((1 - r) / (1 + r))^2 of the kernel: the inverse is exact but for a
@@ -127,13 +127,21 @@ def estimate_echo(
     # edges, so a 4 m hump's own width does not hide the echo's peak
     slope = np.gradient(r)
     w = np.where(mask, slope, 0.0)
+    del mask
     if not np.any(w):
         return EchoEstimate(wheelbase_m or float("nan"), 0.0, wheelbase_m is None, 0.0, 0)
     n = w.size
     nfft = 1 << int(np.ceil(np.log2(2 * n)))
     # the strong features' slopes against the whole profile's: an echo weaker than
-    # the threshold still shows one lag behind its feature
-    ac = np.fft.irfft(np.conj(np.fft.rfft(w, nfft)) * np.fft.rfft(slope, nfft), nfft)[:n]
+    # the threshold still shows one lag behind its feature (the spectra, twice the
+    # profile's length, are multiplied in place and each input freed once transformed)
+    spec = np.fft.rfft(w, nfft)
+    del w
+    np.conjugate(spec, out=spec)
+    spec *= np.fft.rfft(slope, nfft)
+    del slope
+    ac = np.fft.irfft(spec, nfft)[:n]
+    del spec
     ac /= ac[0]
     if wheelbase_m is None:
         i_lo = max(2, int(np.floor(lo / spacing_m)))
@@ -289,21 +297,27 @@ def deecho(
     out = np.array(profile, dtype=float)
     if ratio <= 0 or not np.isfinite(lag_m):
         return out
-    finite = np.isfinite(out)
-    labels, count = ndimage.label(finite)
-    for k in range(1, count + 1):
-        idx = np.flatnonzero(labels == k)
-        seg = out[idx]
+    for i0, i1 in runs(np.isfinite(out)):
+        seg = out[i0:i1]
         pad = int(np.ceil(4 * lag_m / spacing_m))
         x = np.concatenate((np.full(pad, seg[0]), seg, np.full(pad, seg[-1])))
         nfft = 1 << int(np.ceil(np.log2(x.size + pad)))
         base = x[0]
-        spec = np.fft.rfft(x - base, nfft)
-        freq = np.fft.rfftfreq(nfft, d=spacing_m)
-        h = 1.0 + ratio * np.exp(-2j * np.pi * freq * lag_m)
+        x -= base
+        spec = np.fft.rfft(x, nfft)
+        del x
+        h = 1.0 + ratio * np.exp(-2j * np.pi * np.fft.rfftfreq(nfft, d=spacing_m) * lag_m)
         if keep_static_gain:
             h /= 1.0 + ratio
         lam = wiener_regularisation(ratio) if regularisation is None else regularisation
-        y = np.fft.irfft(spec * np.conj(h) / (np.abs(h) ** 2 + lam), nfft)
-        out[idx] = y[pad : pad + seg.size] + base
+        gain = np.abs(h) ** 2 + lam
+        inverse = spec * np.conj(h)
+        del spec, h
+        inverse /= gain
+        del gain
+        y = np.fft.irfft(inverse, nfft)
+        del inverse
+        y = y[pad : pad + seg.size]
+        y += base
+        out[i0:i1] = y
     return out

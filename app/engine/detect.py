@@ -329,6 +329,24 @@ def _walk(r: np.ndarray, p: int, level: float, limit: int) -> tuple[int, int]:
     return lo, hi
 
 
+def _extent(residual: np.ndarray, sign: float, p: int, level: float,
+            limit: int) -> tuple[int, int]:
+    """:func:`_walk` over ``sign * residual``, of which it reads only ``limit`` either side."""
+    a = max(0, p - limit)
+    lo, hi = _walk(sign * residual[a: p + limit + 1], p - a, level, limit)
+    return a + lo, a + hi
+
+
+def _threshold(sigma, s: DetectionSettings):
+    """The height an event must reach where the residual's local deviation is ``sigma``."""
+    return np.maximum(s.min_height_m, s.snr * sigma)
+
+
+def _slack(speed_mps: float, dx: float, s: DetectionSettings) -> int:
+    """How far (grid points) an impact may lie outside an event's extent at this speed."""
+    return int(round(float(s.match_slack_m + s.match_slack_s * np.nan_to_num(speed_mps)) / dx))
+
+
 def side_line(
     profile: np.ndarray, lo: int, hi: int, spacing_m: float,
     settings: DetectionSettings = DetectionSettings(),
@@ -476,7 +494,7 @@ def find_events(
     profile: np.ndarray | None = None,
     impacts_m: Sequence[float] = (),
     impact_signs: Sequence[int] | None = None,
-    slack_m: float | np.ndarray = 1.0,
+    speed_mps: float | np.ndarray = 0.0,
 ) -> list[Detection]:
     """Events of the profile in order along it, lobes merged into their event.
 
@@ -501,8 +519,10 @@ def find_events(
     impact_signs : sequence of int, optional
         The impacts' first swings (+1 up, -1 down): an impact between two events
         goes to one of its own sign.
-    slack_m : float or (n,) array
-        How far (m) an impact may lie outside an event's extent and still be its.
+    speed_mps : float or (n,) array
+        The car's speed along the profile (m/s): an impact may lie
+        ``match_slack_m`` plus ``match_slack_s`` of travel outside an event's
+        extent and still be its.
 
     Examples
     --------
@@ -517,10 +537,13 @@ def find_events(
     dx = spacing_m
     x = residual if profile is None else profile
     a = np.abs(residual)
-    thr = np.maximum(s.min_height_m, s.snr * sigma)
     half = max(1, int(round(s.peak_window_m / dx)))
-    is_peak = (a == ndimage.maximum_filter1d(a, 2 * half + 1)) & (a > s.candidate_share * thr) \
-        & usable
+    is_peak = a == ndimage.maximum_filter1d(a, 2 * half + 1)
+    is_peak &= usable
+    candidate = _threshold(sigma, s)  # (full-length arrays are built one at a time)
+    candidate *= s.candidate_share
+    is_peak &= a > candidate
+    del candidate
     peaks = np.flatnonzero(is_peak)
     peaks = peaks[np.argsort(-a[peaks])]
     max_half = int(round(s.max_length_m / dx))
@@ -530,7 +553,7 @@ def find_events(
         if taken[p]:
             continue
         sign = float(np.sign(residual[p]))
-        lo, hi = _walk(sign * residual, p, s.edge_fraction * a[p], max_half)
+        lo, hi = _extent(residual, sign, p, s.edge_fraction * a[p], max_half)
         got = measure(x, lo, hi, sign, dx, s)
         if got is None:
             taken[lo: hi + 1] = True
@@ -538,7 +561,7 @@ def find_events(
         lo2, pk, hi2, h = got
         taken[min(lo, lo2): max(hi, hi2) + 1] = True
         length = feature_length_m(x, lo2, pk, hi2, h, dx, s)
-        if (abs(h) < thr[pk] or not usable[lo2: hi2 + 1].all()
+        if (abs(h) < _threshold(sigma[pk], s) or not usable[lo2: hi2 + 1].all()
                 or length < s.min_length_m or length > s.max_length_m
                 or (h < 0 and length > s.max_pothole_length_m)
                 or (length > s.hump_m and abs(h) < s.min_hump_height_m)
@@ -548,8 +571,8 @@ def find_events(
         events.append(_Event(lo2, pk, hi2, h, abs(h) / max(float(sigma[pk]), 1e-4), length))
     rear = lag_m if lag_m is not None and np.isfinite(lag_m) else s.default_wheelbase_m
     signs = None if impact_signs is None else np.asarray(impact_signs, dtype=float)
-    events = _merge_lobes(events, dx, s, lag_m, np.asarray(impacts_m, dtype=float), slack_m, rear,
-                          signs)
+    events = _merge_lobes(events, dx, s, lag_m, np.asarray(impacts_m, dtype=float), speed_mps,
+                          rear, signs)
     out = []
     for e in events:
         conf = _confidence(e.snr - s.snr, s.confidence_offset, s.confidence_scale)
@@ -588,7 +611,7 @@ def _owners(spans: Sequence[tuple[int, int, int]], hits: np.ndarray, lag_i: int,
 
 
 def _merge_lobes(events: list[_Event], dx: float, s: DetectionSettings, lag_m: float | None,
-                 impacts_m: np.ndarray, slack_m, rear_lag_m: float,
+                 impacts_m: np.ndarray, speed_mps, rear_lag_m: float,
                  impact_signs: np.ndarray | None = None) -> list[_Event]:
     """Drop an event overlapping a stronger one, or lying within its lobe reach with
     no impact of its own and weaker than it by ``lobe_fraction``; an event with an
@@ -601,8 +624,7 @@ def _merge_lobes(events: list[_Event], dx: float, s: DetectionSettings, lag_m: f
     by_height = sorted(events, key=lambda e: -abs(e.height))
 
     def k(e: _Event) -> int:
-        v = slack_m[e.peak] if np.ndim(slack_m) else slack_m
-        return int(round(float(v) / dx))
+        return _slack(speed_mps[e.peak] if np.ndim(speed_mps) else speed_mps, dx, s)
 
     owner = _owners([(e.lo, e.hi, k(e)) for e in by_height], imp, int(round(rear_lag_m / dx)),
                     [e.height for e in by_height], impact_signs)
@@ -666,11 +688,13 @@ class _Hit:
     index: int
 
 
-def _rear_delay(v: VerticalSignal, odometry, lag_m: float) -> np.ndarray:
-    """Seconds from the front wheel's passage to the rear wheel's, at every sample."""
-    t = v.t
+def _rear_delay(t: np.ndarray, odometry, lag_m: float) -> np.ndarray:
+    """Seconds from the front wheel's passage to the rear wheel's, at the times ``t``."""
     s = odometry.value("distance_m", t)
-    return odometry.time_at_distance(s + lag_m) - t
+    s += lag_m
+    delay = odometry.time_at_distance(s)
+    delay -= t
+    return delay
 
 
 def _hits(vertical: Sequence[VerticalSignal], odometry, grid: np.ndarray, usable: np.ndarray,
@@ -678,8 +702,10 @@ def _hits(vertical: Sequence[VerticalSignal], odometry, grid: np.ndarray, usable
     out = []
     dx = float(grid[1] - grid[0]) if grid.size > 1 else 1.0
     for v in vertical:
-        delay = _rear_delay(v, odometry, lag_m)
-        speed = odometry.value("speed_mps", v.t)
+        t = v.t
+        delay = _rear_delay(t, odometry, lag_m)
+        speed = odometry.value("speed_mps", t)
+        del t
         for imp in find_impacts(v, settings.impact, rear_delay_s=delay, speed_mps=speed):
             s = float(odometry.value("distance_m", imp.t))
             i = int(round((s - grid[0]) / dx))
@@ -740,7 +766,6 @@ def find_anomalies(
     odo = odometry
     dx = profile.spacing_m
     grid = profile.distance_m
-    t_road = odo.time_at_distance(grid + front_offset_m)
     e = profile.elevation_m
     finite = np.isfinite(e)
     usable = usable & finite
@@ -751,15 +776,15 @@ def find_anomalies(
                      smooth_m=s.baseline_smooth_m)
     x = _fill_gaps(e)
     sigma = local_sigma(resid, usable, dx, s.noise_window_m, step_m=s.noise_step_m)
-    slack = s.match_slack_m + s.match_slack_s * np.nan_to_num(profile.speed_mps)
+    speed = profile.speed_mps
     hits = _hits(vertical, odo, grid, usable, lag if lag is not None else s.default_wheelbase_m, s)
     strong = [h for h in hits if h.impact.peak_mps2 >= s.min_jolt_mps2]
     events = find_events(resid, sigma, usable, dx, s, lag_m=lag, profile=x,
                          impacts_m=[h.s_m - grid[0] for h in strong],
-                         impact_signs=[h.impact.first_sign for h in strong], slack_m=slack)
+                         impact_signs=[h.impact.first_sign for h in strong], speed_mps=speed)
     lag_i = int(round((lag if lag is not None else s.default_wheelbase_m) / dx))
     events = sorted(events, key=lambda d: -abs(d.height_m))
-    owner = _owners([(d.start, d.end, int(round(slack[d.peak] / dx))) for d in events],
+    owner = _owners([(d.start, d.end, _slack(speed[d.peak], dx, s)) for d in events],
                     np.array([h.index for h in hits], dtype=int), lag_i,
                     [d.height_m for d in events],
                     np.array([h.impact.first_sign for h in hits], dtype=float))
@@ -777,7 +802,7 @@ def find_anomalies(
             c_imp = _confidence(best - s.impact.pair_threshold, s.confidence_offset,
                                 s.impact_confidence_scale)
             conf = 1.0 - (1.0 - conf) * (1.0 - c_imp)
-        out.append(_anomaly(d, x, profile, s, odo, t_road, vertical, lag_i, conf, by))
+        out.append(_anomaly(d, x, profile, s, odo, front_offset_m, vertical, lag_i, conf, by))
     # impacts with no event of their own; the strongest first claims its rear hit's place
     for j in sorted(range(len(hits)), key=lambda j: -hits[j].impact.strength):
         if claimed[j]:
@@ -785,14 +810,26 @@ def find_anomalies(
         h = hits[j]
         if h.impact.peak_mps2 < s.min_jolt_mps2:
             continue
-        k = int(round(slack[h.index] / dx))
+        k = _slack(speed[h.index], dx, s)
         near = [i for i, g in enumerate(hits) if abs(g.index - h.index) <= k
                 or abs(abs(g.index - h.index) - lag_i) <= k]
         claimed[near] = True
-        out.append(_impact_anomaly(h, x, resid, sigma, profile, s, odo, t_road, vertical, lag_i,
-                                   usable))
+        out.append(_impact_anomaly(h, x, resid, sigma, profile, s, odo, front_offset_m, vertical,
+                                   lag_i, usable))
     return tuple(sorted((a for a in out if a is not None and _felt(a, s)),
                         key=lambda a: a.centre_m))
+
+
+def _pair(i: float, n: int) -> int:
+    """The first of the two grid points (of ``n``) around the fractional index ``i``."""
+    return max(0, min(int(np.floor(i)), n - 2))
+
+
+def _at(values: np.ndarray, i: float) -> float:
+    """``values`` on the grid linearly interpolated at the fractional index ``i``: as
+    ``np.interp(i, np.arange(n), values)``, reading two of them."""
+    j = _pair(i, values.size)
+    return float(np.interp(i, (j, j + 1), values[j: j + 2]))
 
 
 def _felt(a: Anomaly, s: DetectionSettings) -> bool:
@@ -843,18 +880,18 @@ def _rate(vertical: Sequence[VerticalSignal]) -> float:
     return float(vertical[0].fs) if vertical else 100.0
 
 
-def _anomaly(d: Detection, x, profile: Profile, s: DetectionSettings, odo, t_road: np.ndarray,
+def _anomaly(d: Detection, x, profile: Profile, s: DetectionSettings, odo, front_offset_m: float,
              vertical, lag_i: int, confidence: float, detected_by: str) -> Anomaly:
     length = d.length_m
     speed = float(profile.speed_mps[d.peak])
     resolved = length >= resolvable_length_m(speed, _rate(vertical), s)
-    return _build(profile, odo, t_road, vertical, s, lag_i,
+    return _build(profile, odo, front_offset_m, vertical, s, lag_i,
                   lo=d.start, hi=d.end, peak=d.peak, height=d.height_m, length=length,
                   confidence=confidence, resolved=resolved, detected_by=detected_by)
 
 
 def _impact_anomaly(h: _Hit, x, resid, sigma, profile: Profile, s: DetectionSettings, odo,
-                    t_road, vertical, lag_i: int, usable) -> Anomaly | None:
+                    front_offset_m: float, vertical, lag_i: int, usable) -> Anomaly | None:
     """An anomaly from an impact alone.
 
     Its type is the sign of the jolt's first big swing; its height and length
@@ -867,12 +904,12 @@ def _impact_anomaly(h: _Hit, x, resid, sigma, profile: Profile, s: DetectionSett
     dx = profile.spacing_m
     n = x.size
     speed = float(profile.speed_mps[h.index])
-    k = max(1, int(round((s.match_slack_m + s.match_slack_s * speed) / dx)))
+    k = max(1, _slack(speed, dx, s))
     a, b = max(0, h.index - k), min(n, h.index + k + 1)
     sign = float(h.impact.first_sign)
     p = a + int(np.argmax(sign * resid[a:b]))
-    lo, hi = _walk(sign * resid, p, s.edge_fraction * max(sign * resid[p], 0.0),
-                   int(round(s.max_length_m / dx)))
+    lo, hi = _extent(resid, sign, p, s.edge_fraction * max(sign * resid[p], 0.0),
+                     int(round(s.max_length_m / dx)))
     got = measure(x, lo, hi, sign, dx, s)
     shortest = resolvable_length_m(speed, _rate(vertical), s)
     if got is not None and (got[2] - got[0] + 1) * dx <= s.impact_max_length_m:
@@ -891,39 +928,36 @@ def _impact_anomaly(h: _Hit, x, resid, sigma, profile: Profile, s: DetectionSett
         return None
     conf = _confidence(h.impact.strength - s.impact.threshold, s.confidence_offset,
                        s.impact_confidence_scale)
-    return _build(profile, odo, t_road, vertical, s, lag_i, lo=lo, hi=hi,
+    return _build(profile, odo, front_offset_m, vertical, s, lag_i, lo=lo, hi=hi,
                   peak=(lo + hi) // 2, height=height, length=length, confidence=conf,
                   resolved=resolved, detected_by="impact")
 
 
-def _build(profile: Profile, odo, t_road, vertical, s: DetectionSettings, lag_i: int, *, lo: int,
-           hi: int, peak: int, height: float, length: float, confidence: float, resolved: bool,
-           detected_by: str) -> Anomaly:
+def _build(profile: Profile, odo, front_offset_m: float, vertical, s: DetectionSettings,
+           lag_i: int, *, lo: int, hi: int, peak: int, height: float, length: float,
+           confidence: float, resolved: bool, detected_by: str) -> Anomaly:
     grid = profile.distance_m
     n = grid.size
-    idx = np.arange(n)
     # centre: the middle of the segment (a flat-topped hump's peak may sit anywhere on top)
     c = 0.5 * (lo + hi)
-
-    def at(field_: np.ndarray, i: float) -> float:
-        return float(np.interp(i, idx, field_))
-
-    acc = float(odo.value("accuracy_m", at(t_road, c)))
-    t_lo = at(profile.t, lo) - s.severity_pad_s
-    t_hi = at(profile.t, min(n - 1, hi + lag_i)) + s.severity_pad_s
+    j = _pair(c, n)  # the front wheel's time at the centre, from the grid points around it
+    t_road = odo.time_at_distance(grid[j: j + 2] + front_offset_m)
+    acc = float(odo.value("accuracy_m", float(np.interp(c, (j, j + 1), t_road))))
+    t_lo = _at(profile.t, lo) - s.severity_pad_s
+    t_hi = _at(profile.t, min(n - 1, hi + lag_i)) + s.severity_pad_s
     return Anomaly(
         type="speed_bump" if height > 0 else "pothole",
         height_m=float(height),
         length_m=float(length),
         start_m=float(grid[lo]),
         end_m=float(grid[hi]),
-        centre_m=at(grid, c),
-        lat=at(profile.lat, c), lon=at(profile.lon, c),
-        start_lat=at(profile.lat, lo), start_lon=at(profile.lon, lo),
-        end_lat=at(profile.lat, hi), end_lon=at(profile.lon, hi),
+        centre_m=_at(grid, c),
+        lat=_at(profile.lat, c), lon=_at(profile.lon, c),
+        start_lat=_at(profile.lat, lo), start_lon=_at(profile.lon, lo),
+        end_lat=_at(profile.lat, hi), end_lon=_at(profile.lon, hi),
         speed_mps=float(profile.speed_mps[peak]),
         confidence=float(confidence),
-        t=at(profile.t, c),
+        t=_at(profile.t, c),
         position_accuracy_m=float(acc),
         severity_mps2=_severity(vertical, t_lo, t_hi),
         height_resolved=bool(resolved),

@@ -265,26 +265,36 @@ def _moving_floor(e: np.ndarray, fs: float, s: ImpactSettings,
     speed, of the energy over ``speed ** floor_speed_exponent`` while moving, times
     the same at each sample."""
     step = max(1, int(round(s.floor_step_s * fs)))
-    scale = np.ones(e.size)
+    scale = None
     r = e
     if speed is not None:
-        scale = np.maximum(speed, s.floor_min_speed_mps) ** s.floor_speed_exponent
-        r = np.where(speed >= s.standing_speed_mps, e / scale, np.nan)
+        scale = np.maximum(speed, s.floor_min_speed_mps)
+        scale **= s.floor_speed_exponent
+        r = e / scale
+        r[~(speed >= s.standing_speed_mps)] = np.nan
     nb = e.size // step
     if nb < 3 or not np.isfinite(r).any():
-        return np.full(e.size, float(np.nanmedian(r)) if np.isfinite(r).any()
-                       else float(np.median(e))) * scale
+        return _scaled(np.full(e.size, float(np.nanmedian(r)) if np.isfinite(r).any()
+                               else float(np.median(e))), scale)
     blocks = r[: nb * step].reshape(nb, step)
     good = np.isfinite(blocks).any(axis=1)
     med = np.full(nb, np.nan)
     med[good] = np.nanmedian(blocks[good], axis=1)
     centres = (np.arange(nb) + 0.5) * step
     if not good.any():  # moving only in the last partial block: one level for all
-        return np.full(e.size, float(np.nanmedian(r))) * scale
+        return _scaled(np.full(e.size, float(np.nanmedian(r))), scale)
+    del r, blocks
     med = np.interp(centres, centres[good], med[good])
     size = max(3, int(round(s.floor_window_s / s.floor_step_s)) | 1)
     floor = ndimage.median_filter(med, size=size, mode="nearest")
-    return np.interp(np.arange(e.size), centres, floor) * scale
+    return _scaled(np.interp(np.arange(e.size, dtype=float), centres, floor), scale)
+
+
+def _scaled(floor: np.ndarray, scale: np.ndarray | None) -> np.ndarray:
+    """The floor times the speed's scale, in place (none without a speed)."""
+    if scale is not None:
+        floor *= scale
+    return floor
 
 
 def band(acc: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettings()) -> np.ndarray:
@@ -319,19 +329,28 @@ def strength(acc: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettin
     acc = np.asarray(acc, dtype=float)
     if acc.size < 4 * s.ar_order or acc.size < 2 * fs / s.band_low_hz:
         return np.zeros(acc.size)
+    # each full-length step in place where it can be, its input freed before the next
     y = _butter(acc - np.mean(acc), fs, s.band_low_hz, "highpass", s.filter_order)
     if unreliable is not None and unreliable.any():
-        y = np.where(unreliable, 0.0, y)
-    z = band(whiten(y, fs, s), fs, s)
+        y[unreliable] = 0.0
+    z = whiten(y, fs, s)
+    del y
+    z = band(z, fs, s)
+    np.multiply(z, z, out=z)
     w = max(1, int(round(s.energy_window_s * fs)))
+    e = ndimage.uniform_filter1d(z, w, mode="nearest")
+    del z
     # a running mean's sums can dip a rounding error below zero where z is tiny
-    e = np.maximum(ndimage.uniform_filter1d(z * z, w, mode="nearest"), 0.0)
+    np.maximum(e, 0.0, out=e)
     floor = _moving_floor(e, fs, s, speed_mps)
-    d = np.sqrt(e / np.maximum(floor, 1e-12 * (np.max(floor) + 1e-30)))
+    np.maximum(floor, 1e-12 * (np.max(floor) + 1e-30), out=floor)
+    d = np.divide(e, floor, out=e)
+    del floor
+    np.sqrt(d, out=d)
     if unreliable is not None and unreliable.any():
-        d = np.where(unreliable, 0.0, d)
+        d[unreliable] = 0.0
     if speed_mps is not None:
-        d = np.where(speed_mps >= s.standing_speed_mps, d, 0.0)
+        d[~(speed_mps >= s.standing_speed_mps)] = 0.0
     return d
 
 
@@ -397,9 +416,7 @@ def find_impacts(
     y = band(acc, fs, s)
     swing = [s.swing_band_hz[0], min(s.swing_band_hz[1], s.max_band_fraction * fs)]
     onset = _butter(acc - np.mean(acc), fs, swing, "bandpass", s.swing_order)
-    owner = np.full(n, -1)  # which run each sample belongs to
-    for k, (i0, i1) in enumerate(merged):
-        owner[i0:i1] = k
+    starts = np.array([i0 for i0, _ in merged])
     used = np.zeros(len(merged), bool)
     half = max(1, int(round(s.energy_window_s * fs)))
     lag = int(round(s.hit_delay_s * fs))
@@ -434,7 +451,7 @@ def find_impacts(
         j1 = i1
         t_rear = float("nan")
         if paired:
-            r = owner[rear]
+            r = _run_of(rear, merged, starts)
             if r > k:
                 used[r] = True
                 j1 = merged[r][1]
@@ -453,6 +470,12 @@ def find_impacts(
             first_sign=_first_sign(onset[min(i0, f): f + half + 1], s.first_swing_share),
         ))
     return tuple(out)
+
+
+def _run_of(i: int, merged: list[list[int]], starts: np.ndarray) -> int:
+    """Which run ``[i0, i1)`` of ``merged`` (in order, apart) holds sample ``i``; -1 for none."""
+    k = int(np.searchsorted(starts, i, side="right")) - 1
+    return k if k >= 0 and i < merged[k][1] else -1
 
 
 def _abs_peak(y: np.ndarray, i: int, half: int) -> int:

@@ -233,7 +233,10 @@ class VerticalSignal:
 
     @property
     def t(self) -> np.ndarray:
-        return self.t0 + np.arange(self.acc.size) / self.fs
+        t = np.arange(self.acc.size, dtype=float)
+        t /= self.fs
+        t += self.t0  # t0 + i / fs, in one array
+        return t
 
 
 def split_parts(t: np.ndarray, max_gap_s: float = MAX_GAP_S) -> list[tuple[int, int]]:

@@ -9,7 +9,6 @@ range divided by 1.349 (= 2 Phi^-1(3/4)) is the same estimate from quartiles.
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 #: MAD to standard deviation of a normal distribution: 1 / Phi^-1(0.75).
 MAD_TO_SIGMA = 1.4826
@@ -52,5 +51,10 @@ def runs(mask: np.ndarray, offset: int = 0) -> list[tuple[int, int]]:
     >>> runs(np.array([1, 1, 0], bool), offset=10)
     [(10, 12)]
     """
-    labels, _ = ndimage.label(np.asarray(mask, bool))
-    return [(offset + sl[0].start, offset + sl[0].stop) for sl in ndimage.find_objects(labels)]
+    m = np.asarray(mask, bool)
+    edges = np.flatnonzero(m[1:] != m[:-1]) + 1  # where a run starts or ends
+    starts = np.concatenate(([0], edges))
+    stops = np.concatenate((edges, [m.size]))
+    true = m[starts] if m.size else np.zeros(0, bool)
+    return [(offset + int(a), offset + int(b)) for a, b in zip(starts[true], stops[true],
+                                                                strict=True)]
