@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg, ndimage, signal
 
+from app.engine.filters import sosfiltfilt
 from app.engine.orientation import VerticalSignal
 from app.engine.robust import robust_sigma, runs
 
@@ -209,10 +210,13 @@ class Impact:
         return self.t_end - self.t_start
 
 
-def _butter(x: np.ndarray, fs: float, band, kind: str, order: int) -> np.ndarray:
+def _butter(x: np.ndarray, fs: float, band, kind: str, order: int, *,
+            out: np.ndarray | None = None) -> np.ndarray:
+    """Butterworth ``kind`` filter of ``order`` at ``band`` (Hz), zero phase (into ``out``,
+    which may be ``x``)."""
     sos = signal.butter(order, band, kind, fs=fs, output="sos")
     pad = min(x.size - 1, 3 * int(np.ceil(fs / np.min(np.atleast_1d(band)))))
-    return signal.sosfiltfilt(sos, x, padlen=max(pad, 0))
+    return sosfiltfilt(sos, x, padlen=max(pad, 0), out=out)
 
 
 def whiten(y: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettings()) -> np.ndarray:
@@ -297,11 +301,13 @@ def _scaled(floor: np.ndarray, scale: np.ndarray | None) -> np.ndarray:
     return floor
 
 
-def band(acc: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettings()) -> np.ndarray:
-    """The vertical acceleration in the impact band (no whitening), zero phase."""
+def band(acc: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettings(), *,
+         out: np.ndarray | None = None) -> np.ndarray:
+    """The vertical acceleration in the impact band (no whitening), zero phase (into
+    ``out``, which may be ``acc``)."""
     s = settings
     high = min(s.band_high_hz, s.max_band_fraction * fs)
-    return _butter(acc, fs, [s.band_low_hz, high], "bandpass", s.filter_order)
+    return _butter(acc, fs, [s.band_low_hz, high], "bandpass", s.filter_order, out=out)
 
 
 def strength(acc: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettings(),
@@ -330,12 +336,13 @@ def strength(acc: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettin
     if acc.size < 4 * s.ar_order or acc.size < 2 * fs / s.band_low_hz:
         return np.zeros(acc.size)
     # each full-length step in place where it can be, its input freed before the next
-    y = _butter(acc - np.mean(acc), fs, s.band_low_hz, "highpass", s.filter_order)
+    y = acc - np.mean(acc)
+    _butter(y, fs, s.band_low_hz, "highpass", s.filter_order, out=y)
     if unreliable is not None and unreliable.any():
         y[unreliable] = 0.0
     z = whiten(y, fs, s)
     del y
-    z = band(z, fs, s)
+    band(z, fs, s, out=z)
     np.multiply(z, z, out=z)
     w = max(1, int(round(s.energy_window_s * fs)))
     e = ndimage.uniform_filter1d(z, w, mode="nearest")
@@ -415,7 +422,8 @@ def find_impacts(
              else np.broadcast_to(np.asarray(rear_delay_s, dtype=float), (n,)))
     y = band(acc, fs, s)
     swing = [s.swing_band_hz[0], min(s.swing_band_hz[1], s.max_band_fraction * fs)]
-    onset = _butter(acc - np.mean(acc), fs, swing, "bandpass", s.swing_order)
+    onset = acc - np.mean(acc)
+    _butter(onset, fs, swing, "bandpass", s.swing_order, out=onset)
     starts = np.array([i0 for i0, _ in merged])
     used = np.zeros(len(merged), bool)
     half = max(1, int(round(s.energy_window_s * fs)))

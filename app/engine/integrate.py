@@ -23,6 +23,8 @@ import numpy as np
 from scipy import integrate as sint
 from scipy import signal
 
+from app.engine.filters import forward_backward_padded
+
 #: Default cut-off of the drift high-pass (Hz). Low enough that a 4 m hump
 #: crossed at 2 m/s keeps its shape, high enough that 0.05 m/s^2 of white
 #: noise wanders by under a centimetre (see benchmarks/accuracy.py).
@@ -89,21 +91,25 @@ def pad_even(x: np.ndarray, n: int) -> np.ndarray:
     odd extension (``2 x[0] - x``) adds twice the last sample as an offset over
     the whole pad, which double integration turns into a drift at both ends.
     """
+    left, right = _mirrors(x, n)
+    return np.concatenate((left, x, right))
+
+
+def _mirrors(x: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pads of :func:`pad_even`: ``x`` mirrored by ``n`` samples before and after it."""
     n = min(n, x.size - 1)
     if n <= 0:
-        return x.copy()
-    return np.concatenate((x[n:0:-1], x, x[-2 : -n - 2 : -1]))
+        return x[:0], x[:0]
+    return x[n:0:-1], x[-2 : -n - 2 : -1]
 
 
 def forward_backward(
     x: np.ndarray, forward: np.ndarray, backward: np.ndarray, pad: int
 ) -> np.ndarray:
-    """Run ``forward`` (sos) causally and ``backward`` (sos) in reverse over a
-    mirrored copy of ``x``, and cut the mirror off."""
-    n = min(pad, x.size - 1)
-    y = signal.sosfilt(forward, pad_even(x, n))
-    y = signal.sosfilt(backward, y[::-1])[::-1]
-    return y[n : n + x.size] if n > 0 else y
+    """Run ``forward`` (sos) causally and ``backward`` (sos) in reverse over ``x``
+    mirrored by ``pad`` samples (:func:`pad_even`), and cut the mirror off (block
+    after block: :func:`app.engine.filters.forward_backward_padded`)."""
+    return forward_backward_padded(forward, backward, x, *_mirrors(x, pad))
 
 
 def settle_samples(fs: float, cutoff_hz: float) -> int:

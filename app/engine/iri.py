@@ -32,7 +32,9 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import expm
-from scipy.signal import butter, sosfiltfilt
+from scipy.signal import butter
+
+from app.engine.filters import sosfiltfilt
 
 #: Golden-car parameters per unit sprung mass (ASTM E1926; Sayers 1995, eq. 1-4):
 #: tyre stiffness k1, suspension stiffness k2 (1/s^2), suspension damping c (1/s)
@@ -60,6 +62,10 @@ LEVEL_MIN_SUPPORT_M = 50.0
 #: Spatial frequencies (cycles/m) over which the golden car's response to an ISO 8608
 #: road is integrated: wavelengths of 1 km down to 5 cm (beyond both, nothing counts).
 _RESPONSE_N = (1e-3, 20.0)
+#: Values computed at once in the long loops (frequencies of :func:`golden_car_response`,
+#: samples of :func:`_propagate`): a block's temporaries stay a few MiB, whatever the
+#: length of the profile, and the results are the same as in one block.
+_BLOCK = 1 << 16
 
 
 def golden_car_system() -> tuple[np.ndarray, np.ndarray]:
@@ -144,8 +150,12 @@ def golden_car_response(frequency_rad_s: np.ndarray | float) -> np.ndarray:
     a, b = golden_car_system()
     c_out = np.array([1.0, 0.0, -1.0, 0.0])
     w = np.atleast_1d(np.asarray(frequency_rad_s, dtype=float))
-    m = 1j * w[:, None, None] * np.eye(4) - a
-    h = np.linalg.solve(m, np.broadcast_to(b, (w.size, 4))[..., None])[..., 0] @ c_out
+    h = np.empty(w.size, complex)
+    for i in range(0, w.size, _BLOCK):  # a 4 x 4 complex system per frequency
+        wi = w[i: i + _BLOCK]
+        m = 1j * wi[:, None, None] * np.eye(4) - a
+        h[i: i + _BLOCK] = np.linalg.solve(
+            m, np.broadcast_to(b, (wi.size, 4))[..., None])[..., 0] @ c_out
     return h.reshape(np.shape(frequency_rad_s))
 
 
@@ -198,7 +208,8 @@ def rectified_slope(elevation_m: np.ndarray, dx_m: float) -> np.ndarray:
     st, pr = golden_car_matrices(dx)
     z0 = (p[i11] - p[0]) / (i11 * dx)
     stroke = np.array([1.0, 0.0, -1.0, 0.0])  # z1 - z3, the suspension's slope
-    return np.abs(_propagate(st, pr, slope, np.array([z0, 0.0, z0, 0.0]), stroke))
+    out = _propagate(st, pr, slope, np.array([z0, 0.0, z0, 0.0]), stroke)
+    return np.abs(out, out=out)
 
 
 def iri(elevation_m: np.ndarray, dx_m: float) -> float:
@@ -287,8 +298,10 @@ def iri_segments(
         raise ValueError("distance_m holds NaN or infinite values")
     steps = np.diff(d)
     dx = float(np.mean(steps))
-    if not dx > 0 or np.max(np.abs(steps - dx)) > 1e-6 * max(dx, 1.0) + 1e-9:
+    steps -= dx
+    if not dx > 0 or np.max(np.abs(steps, out=steps)) > 1e-6 * max(dx, 1.0) + 1e-9:
         raise ValueError("distance_m must increase in uniform steps")
+    del steps
 
     base = max(1, int(round(MOVING_AVERAGE_M / dx)))
     i11 = max(1, int(round(INIT_LENGTH_M / dx)))
@@ -297,17 +310,23 @@ def iri_segments(
         if hi - lo <= max(i11, base):
             continue
         rs = rectified_slope(p[lo:hi], dx)
-        # Each value belongs to the interval [d[i], d[i + base]]; place it at its middle.
-        centre = d[lo : hi - base] + 0.5 * base * dx
-        index = np.floor((centre - d[0]) / segment_m).astype(np.int64)
-        edges = np.flatnonzero(np.diff(index)) + 1
-        for chunk in np.split(np.arange(rs.size), edges):
-            k = int(index[chunk[0]])
+        # Each value belongs to the interval [d[i], d[i + base]]; place it at its middle,
+        # and number the stretch it falls in (in place: floor((centre - d[0]) / segment_m)).
+        index = d[lo : hi - base] + 0.5 * base * dx
+        index -= d[0]
+        index /= segment_m
+        np.floor(index, out=index)
+        edges = np.flatnonzero(index[1:] != index[:-1]) + 1
+        starts = np.concatenate(([0], edges))
+        stretch = index[starts].astype(np.int64)
+        del index
+        for k, a, b in zip(stretch.tolist(), starts.tolist(),
+                           np.concatenate((edges, [rs.size])).tolist(), strict=True):
             start = max(d[0] + k * segment_m, float(d[lo]))
             end = min(d[0] + (k + 1) * segment_m, float(d[hi - 1]))
             if end - start + 1e-9 < min_length_m:
                 continue
-            out.append((float(start), float(end), float(np.mean(rs[chunk]) * 1000.0)))
+            out.append((float(start), float(end), float(np.mean(rs[a:b]) * 1000.0)))
     return out
 
 
@@ -413,12 +432,21 @@ def level_iri(
     band = np.full(p.size, np.nan)
     for a, b in _finite_runs(p):
         if (b - a) * dx >= 2.0 * hi:
-            band[a:b] = sosfiltfilt(sos, p[a:b] - np.mean(p[a:b]))
+            run = band[a:b]
+            np.subtract(p[a:b], np.mean(p[a:b]), out=run)
+            sosfiltfilt(sos, run, out=run)
     level_per_power = 1.0 / _band_share(sos, dx, lo, hi)
     gain = iri_per_root_level(ISO8608_WAVINESS)
-    squared = np.where(np.isfinite(band), band**2, 0.0)
-    cum_power = np.concatenate(([0.0], np.cumsum(squared)))
-    cum_count = np.concatenate(([0], np.cumsum(np.isfinite(band))))
+    # running sums of the band's power and of its finite points, from 0 (in place)
+    finite = np.isfinite(band)
+    squared = np.square(band, out=band)
+    squared[~finite] = 0.0
+    cum_power = np.zeros(p.size + 1)
+    np.cumsum(squared, out=cum_power[1:])
+    del band, squared
+    cum_count = np.zeros(p.size + 1, np.int64)
+    np.cumsum(finite, out=cum_count[1:])
+    del finite
     for k, (start, end) in enumerate(stretches):
         i0, i1 = np.searchsorted(d, [start - pad_m, end + pad_m])
         count = int(cum_count[i1] - cum_count[i0])
@@ -469,11 +497,13 @@ def _propagate(
     q_in = inv @ pr  # input gain in modal coordinates
     q0 = inv @ z0.astype(complex)
     w = out @ vecs  # output weight of each modal coordinate
-    u_c = u.astype(complex)
     y = np.zeros(u.size)
-    for j in range(4):
-        # q_j[i] = evals_j q_j[i-1] + q_in_j u[i], with q_j[-1] = q0_j.
-        zi = np.array([evals[j] * q0[j]])
-        q, _ = lfilter([q_in[j] * w[j]], [1.0, -evals[j]], u_c, zi=zi * w[j])
-        y += q.real
+    # q_j[i] = evals_j q_j[i-1] + q_in_j u[i], with q_j[-1] = q0_j; block after block of
+    # samples, each filter's state carried from one to the next
+    state = [np.array([evals[j] * q0[j]]) * w[j] for j in range(4)]
+    for i in range(0, u.size, _BLOCK):
+        u_c = u[i: i + _BLOCK].astype(complex)
+        for j in range(4):
+            q, state[j] = lfilter([q_in[j] * w[j]], [1.0, -evals[j]], u_c, zi=state[j])
+            y[i: i + _BLOCK] += q.real
     return y

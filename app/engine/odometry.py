@@ -270,12 +270,23 @@ class Odometry:
         the grid are not.
         """
         tq = np.atleast_1d(np.asarray(t, dtype=float))
-        inside = (tq >= self.t[0]) & (tq <= self.t[-1])
-        i = np.clip(np.searchsorted(self.t, tq, side="right") - 1, 0, self.t.size - 1)
-        j = np.minimum(i + 1, self.t.size - 1)
-        on_sample = np.isclose(tq, self.t[i], rtol=0.0, atol=1e-9)
-        ok = self.trusted[i] & (self.trusted[j] | on_sample)
-        out = inside & ok
+        last = self.t.size - 1
+        # i, the sample at or before each time, and then j = i + 1, in one array
+        i = np.searchsorted(self.t, tq, side="right")
+        i -= 1
+        np.clip(i, 0, last, out=i)
+        out = self.trusted[i]
+        gap = self.t[i]
+        np.subtract(tq, gap, out=gap)
+        on_sample = np.abs(gap, out=gap) <= 1e-9
+        del gap
+        i += 1
+        np.minimum(i, last, out=i)
+        on_sample |= self.trusted[i]
+        del i
+        out &= on_sample
+        out &= tq >= self.t[0]
+        out &= tq <= self.t[-1]
         return out if np.ndim(t) else out[0]
 
     @property

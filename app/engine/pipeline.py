@@ -57,7 +57,7 @@ from app.engine.results import (
     TripResult,
 )
 from app.engine.robust import runs
-from app.engine.smnd import smnd
+from app.engine.smnd import SmndResult, smnd
 from app.engine.vehicle import VehicleSettings, identify_vehicle
 
 
@@ -228,26 +228,37 @@ class _Frame:
 
 def road_profile(frame: _Frame, frequency_hz: float, damping_ratio: float) -> RoadProfile:
     """Step 4: SMND of every part with the given SDOF car, placed on the distance grid."""
-    cfg, odo, grid, t_grid = frame.cfg, frame.odo, frame.grid, frame.t_grid
+    grid = frame.grid
     road = np.full(grid.size, np.nan)
     disp = np.full(grid.size, np.nan)
     usable = np.zeros(grid.size, bool)
     for v, speed, clean in zip(frame.parts.signals, frame.speeds, frame.cleaned, strict=True):
-        res = smnd(clean, v.fs, frequency_hz, damping_ratio, highpass_hz=frame.highpass_hz)
-        t = v.t
-        s = np.interp(t, odo.t, odo.distance_m)
-        covered = (grid >= s[0]) & (grid <= s[-1])
-        tg = t_grid[covered]
-        road[covered] = np.interp(tg, t, res.road)
-        disp[covered] = np.interp(tg, t, res.displacement)
-        ok = ~v.unreliable & (speed >= STANDING_SPEED_MPS)
-        ok_g = np.interp(tg, t, ok.astype(float)) > cfg.usable_share
-        inner = (tg >= t[0] + cfg.edge_guard_s) & (tg <= t[-1] - cfg.edge_guard_s)
-        usable[covered] = ok_g & inner
-    trusted = odo.trusted_at(t_grid)
-    road[~trusted] = np.nan
-    disp[~trusted] = np.nan
-    return RoadProfile(road, disp, usable & trusted)
+        _place(smnd(clean, v.fs, frequency_hz, damping_ratio, highpass_hz=frame.highpass_hz),
+               v, speed, frame, road, disp, usable)
+    untrusted = ~frame.odo.trusted_at(frame.t_grid)
+    road[untrusted] = np.nan
+    disp[untrusted] = np.nan
+    usable[untrusted] = False
+    return RoadProfile(road, disp, usable)
+
+
+def _place(res: SmndResult, v: VerticalSignal, speed: np.ndarray, frame: _Frame,
+           road: np.ndarray, disp: np.ndarray, usable: np.ndarray) -> None:
+    """One part's SMND put on the grid points its distance covers (``road``, ``disp`` and
+    ``usable`` written there)."""
+    cfg, odo, grid = frame.cfg, frame.odo, frame.grid
+    t = v.t
+    s = np.interp(t, odo.t, odo.distance_m)
+    # the grid increases: the points from s[0] to s[-1] are one slice of it
+    i0, i1 = int(np.searchsorted(grid, s[0], "left")), int(np.searchsorted(grid, s[-1], "right"))
+    del s
+    tg = frame.t_grid[i0:i1]
+    road[i0:i1] = np.interp(tg, t, res.road)
+    disp[i0:i1] = np.interp(tg, t, res.displacement)
+    ok = ~v.unreliable & (speed >= STANDING_SPEED_MPS)
+    ok_g = np.interp(tg, t, ok.astype(float)) > cfg.usable_share
+    ok_g &= (tg >= t[0] + cfg.edge_guard_s) & (tg <= t[-1] - cfg.edge_guard_s)
+    usable[i0:i1] = ok_g
 
 
 def _echo(road: RoadProfile, cfg: EngineConfig, wheelbase_m: float | None) -> EchoEstimate:
