@@ -126,27 +126,19 @@ def estimate_echo(
     # the slope of the strong features: its autocorrelation is as narrow as their
     # edges, so a 4 m hump's own width does not hide the echo's peak
     slope = np.gradient(r)
-    w = np.where(mask, slope, 0.0)
+    strong = np.flatnonzero(mask)
     del mask
-    if not np.any(w):
+    if not np.any(slope[strong]):
         return EchoEstimate(wheelbase_m or float("nan"), 0.0, wheelbase_m is None, 0.0, 0)
-    n = w.size
-    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    n = slope.size
     # the strong features' slopes against the whole profile's: an echo weaker than
-    # the threshold still shows one lag behind its feature (the spectra, twice the
-    # profile's length, are multiplied in place and each input freed once transformed)
-    spec = np.fft.rfft(w, nfft)
-    del w
-    np.conjugate(spec, out=spec)
-    spec *= np.fft.rfft(slope, nfft)
-    del slope
-    ac = np.fft.irfft(spec, nfft)[:n]
-    del spec
-    ac /= ac[0]
+    # the threshold still shows one lag behind its feature
     if wheelbase_m is None:
         i_lo = max(2, int(np.floor(lo / spacing_m)))
         i_hi = min(n - 2, int(np.ceil(hi / spacing_m)))
-        inner = np.arange(i_lo, i_hi + 1)
+        first = i_lo - 1  # ac[m] is the correlation at lag first + m
+        ac = _correlation(slope, strong, range(first, i_hi + 2))
+        inner = np.arange(1, ac.size - 1)
         local = inner[(ac[inner] >= ac[inner - 1]) & (ac[inner] >= ac[inner + 1])]
         if local.size == 0:
             return EchoEstimate(float("nan"), 0.0, True, 0.0, 0)
@@ -154,11 +146,14 @@ def estimate_echo(
         y0, y1, y2 = ac[i - 1], ac[i], ac[i + 1]
         den = y0 - 2 * y1 + y2
         frac = 0.5 * (y0 - y2) / den if den < 0 else 0.0
-        lag_m = (i + float(np.clip(frac, -0.5, 0.5))) * spacing_m
+        lag_m = (first + i + float(np.clip(frac, -0.5, 0.5))) * spacing_m
         strength = float(ac[i])
     else:
         lag_m = wheelbase_m
-        strength = float(np.interp(wheelbase_m / spacing_m, np.arange(n), ac))
+        k = wheelbase_m / spacing_m
+        j = max(0, min(int(np.floor(k)), n - 2))
+        strength = float(np.interp(k, (j, j + 1), _correlation(slope, strong, (j, j + 1))))
+    del slope, strong
     if strength < min_strength:
         return EchoEstimate(lag_m, 0.0, wheelbase_m is None, strength, 0)
     ratio, fronts = _peak_ratio(r, spacing_m, lag_m)
@@ -169,6 +164,23 @@ def estimate_echo(
         lag_m, ratio = _refine(r, spacing_m, lag_m, ratio, fronts,
                                search_m=0.3 if wheelbase_m is None else 0.0)
     return EchoEstimate(lag_m, ratio, wheelbase_m is None, strength, len(fronts))
+
+
+def _correlation(slope: np.ndarray, strong: np.ndarray, lags) -> np.ndarray:
+    """The strong points' slopes against the whole slope at each lag ``k``:
+    ``sum over strong i of slope[i] slope[i + k]``, over the same at lag 0.
+
+    Summed over the strong points alone (a few per cent of the profile), lag by lag:
+    only the lags of plausible wheelbases are needed, where a correlation by FFT
+    would take spectra of twice the profile's length.
+    """
+    weight = slope[strong]
+
+    def at(k: int) -> float:
+        m = int(np.searchsorted(strong, slope.size - k))  # the points with i + k inside
+        return float(np.sum(weight[:m] * slope[strong[:m] + k]))
+
+    return np.array([at(k) for k in lags]) / at(0)
 
 
 def _refine(r: np.ndarray, spacing_m: float, lag_m: float, ratio: float, fronts: list[int],
