@@ -28,7 +28,7 @@ import numpy as np
 from scipy import ndimage
 
 from app.engine.detect import residual
-from app.engine.robust import robust_sigma, runs
+from app.engine.robust import abs_local_max, robust_sigma, runs
 
 #: Wiener regularisation of the echo's inverse, relative to the smallest
 #: |H|^2 = ((1 - r) / (1 + r))^2 of the kernel: the inverse is exact but for a
@@ -72,7 +72,7 @@ def local_residual(profile: np.ndarray, spacing_m: float) -> np.ndarray:
 
 def _residual_sigma(r: np.ndarray) -> float:
     """The robust sigma of a :func:`local_residual`, its gaps (zeros) left out."""
-    return robust_sigma(r[r != 0.0])
+    return robust_sigma(r[r != 0.0], overwrite_input=True)
 
 
 def _strong_mask(r: np.ndarray, spacing_m: float, k: float, reach_m: float) -> np.ndarray:
@@ -243,10 +243,9 @@ def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, l
     and where those features are."""
     sigma = _residual_sigma(r)
     thr = max(5.0 * sigma, 0.01)
-    a = np.abs(r)
     half = max(1, int(round(0.5 * lag_m / spacing_m)))
-    is_peak = (a == ndimage.maximum_filter(a, size=2 * half + 1)) & (a > thr)
-    peaks = np.flatnonzero(is_peak)
+    peaks = np.flatnonzero(abs_local_max(r, half))
+    peaks = peaks[np.abs(r[peaks]) > thr]
     lag = lag_m / spacing_m
     tol = max(2, int(round(0.25 / spacing_m)))
     ratios, fronts = [], []
@@ -262,10 +261,10 @@ def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, l
         if qb - tol >= 0:
             before = r[qb - tol : qb + tol + 1]
             strongest = before[np.argmax(np.abs(before))]
-            if abs(strongest) > 0.5 * a[p] and np.sign(strongest) == np.sign(r[p]):
+            if abs(strongest) > 0.5 * abs(r[p]) and np.sign(strongest) == np.sign(r[p]):
                 continue
-        if np.sign(p2) == np.sign(r[p]) and abs(p2) > 0.2 * a[p]:
-            ratios.append(abs(p2) / a[p])
+        if np.sign(p2) == np.sign(r[p]) and abs(p2) > 0.2 * abs(r[p]):
+            ratios.append(abs(p2) / abs(r[p]))
             fronts.append(int(p))
     if not ratios:
         return 0.0, []

@@ -39,13 +39,16 @@ from scipy import ndimage
 from app.engine.impact import Impact, ImpactSettings, find_impacts
 from app.engine.orientation import VerticalSignal
 from app.engine.results import Anomaly, Profile
-from app.engine.robust import MAD_TO_SIGMA, robust_sigma, runs
+from app.engine.filters import running_mean
+from app.engine.robust import MAD_TO_SIGMA, abs_local_max, robust_sigma, runs
 
 #: The moving median's window (m) of :func:`baseline` by default (the deechoing's
 #: residual uses it too): more than twice the common features (humps up to 4 m).
 BASELINE_WINDOW_M = 10.0
 #: The window (m) of the moving robust deviation of the residual by default.
 NOISE_WINDOW_M = 60.0
+#: Grid points interpolated at once from a sub-grid.
+_BLOCK = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -241,10 +244,13 @@ def _coarse_filter(x: np.ndarray, step: int, size: int, fn) -> np.ndarray:
 
 
 def _from_coarse(coarse: np.ndarray, step: int, n: int) -> np.ndarray:
-    """Values on the sub-grid of every ``step``-th point, interpolated back to all ``n``."""
-    # float indices: np.interp would otherwise convert a full-length copy of them
-    return np.interp(np.arange(n, dtype=float), np.arange(0, n, step, dtype=float)[: coarse.size],
-                     coarse)
+    """Values on the sub-grid of every ``step``-th point, interpolated back to all ``n``
+    (block after block: no array of the ``n`` indices)."""
+    at = np.arange(0, n, step, dtype=float)[: coarse.size]
+    out = np.empty(n)
+    for i in range(0, n, _BLOCK):
+        out[i: i + _BLOCK] = np.interp(np.arange(i, min(n, i + _BLOCK), dtype=float), at, coarse)
+    return out
 
 
 def _fill_gaps(profile: np.ndarray) -> np.ndarray:
@@ -285,7 +291,7 @@ def baseline(profile: np.ndarray, spacing_m: float, window_m: float = BASELINE_W
     med = _coarse_filter(_fill_gaps(profile), step, int(round(window_m / (spacing_m * step))),
                          ndimage.median_filter)
     smooth = max(1, int(round(smooth_m / spacing_m)))
-    return ndimage.uniform_filter1d(med, smooth, mode="nearest")
+    return running_mean(med, smooth)
 
 
 def residual(profile: np.ndarray, spacing_m: float, window_m: float = BASELINE_WINDOW_M, *,
@@ -338,8 +344,20 @@ def _extent(residual: np.ndarray, sign: float, p: int, level: float,
 
 
 def _threshold(sigma, s: DetectionSettings):
-    """The height an event must reach where the residual's local deviation is ``sigma``."""
-    return np.maximum(s.min_height_m, s.snr * sigma)
+    """The height an event must reach where the residual's local deviation is ``sigma``
+    (a number, or an array: then a new one, built in place)."""
+    height = np.multiply(s.snr, sigma)
+    return np.maximum(s.min_height_m, height, out=height if np.ndim(height) else None)
+
+
+def _candidates(residual: np.ndarray, sigma: np.ndarray, usable: np.ndarray, half: int,
+                s: DetectionSettings) -> np.ndarray:
+    """The usable grid points where |residual| is the largest within ``half`` points
+    either side and above ``candidate_share`` of the threshold, in order."""
+    peak = abs_local_max(residual, half)
+    peak &= usable
+    at = np.flatnonzero(peak)
+    return at[np.abs(residual[at]) > s.candidate_share * _threshold(sigma[at], s)]
 
 
 def _slack(speed_mps: float, dx: float, s: DetectionSettings) -> int:
@@ -536,24 +554,18 @@ def find_events(
     s = settings
     dx = spacing_m
     x = residual if profile is None else profile
-    a = np.abs(residual)
     half = max(1, int(round(s.peak_window_m / dx)))
-    is_peak = a == ndimage.maximum_filter1d(a, 2 * half + 1)
-    is_peak &= usable
-    candidate = _threshold(sigma, s)  # (full-length arrays are built one at a time)
-    candidate *= s.candidate_share
-    is_peak &= a > candidate
-    del candidate
-    peaks = np.flatnonzero(is_peak)
-    peaks = peaks[np.argsort(-a[peaks])]
+    peaks = _candidates(residual, sigma, usable, half, s)
+    size = np.abs(residual[peaks])
+    peaks = peaks[np.argsort(-size)]
     max_half = int(round(s.max_length_m / dx))
-    taken = np.zeros(a.size, bool)
+    taken = np.zeros(residual.size, bool)
     events: list[_Event] = []
     for p in peaks:
         if taken[p]:
             continue
         sign = float(np.sign(residual[p]))
-        lo, hi = _extent(residual, sign, p, s.edge_fraction * a[p], max_half)
+        lo, hi = _extent(residual, sign, p, s.edge_fraction * abs(residual[p]), max_half)
         got = measure(x, lo, hi, sign, dx, s)
         if got is None:
             taken[lo: hi + 1] = True
@@ -680,11 +692,12 @@ def width_m(detection: Detection, spacing_m: float, residual: np.ndarray, fracti
 
 
 @dataclass(frozen=True)
-class _Hit:
-    """An impact placed on the profile's grid."""
+class GridImpact:
+    """An impact placed on the profile's grid: its front wheel's hit at ``s_m`` (m, the
+    odometry's distance), on grid point ``index``."""
 
     impact: Impact
-    s_m: float  # grid position of the front wheel's hit
+    s_m: float
     index: int
 
 
@@ -697,8 +710,20 @@ def _rear_delay(t: np.ndarray, odometry, lag_m: float) -> np.ndarray:
     return delay
 
 
-def _hits(vertical: Sequence[VerticalSignal], odometry, grid: np.ndarray, usable: np.ndarray,
-          lag_m: float, settings: DetectionSettings) -> list[_Hit]:
+def grid_impacts(vertical: Sequence[VerticalSignal], odometry, grid: np.ndarray,
+                 usable: np.ndarray, *, echo_lag_m: float | None,
+                 settings: DetectionSettings = DetectionSettings()) -> tuple[GridImpact, ...]:
+    """The impacts of every part (:func:`app.engine.impact.find_impacts`) whose front
+    wheel's hit falls on a usable grid point, in the parts' order.
+
+    They need the time signals, the odometry and the grid, not the profile: the
+    pipeline finds them before the profile's positions are built, so that their
+    filters, which run over whole parts, do not add to that memory. The rear axle's
+    hit is looked for ``echo_lag_m`` later (``default_wheelbase_m`` without a lag).
+    """
+    s = settings
+    lag_m = _lag(echo_lag_m)
+    lag_m = s.default_wheelbase_m if lag_m is None else lag_m
     out = []
     dx = float(grid[1] - grid[0]) if grid.size > 1 else 1.0
     for v in vertical:
@@ -706,12 +731,17 @@ def _hits(vertical: Sequence[VerticalSignal], odometry, grid: np.ndarray, usable
         delay = _rear_delay(t, odometry, lag_m)
         speed = odometry.value("speed_mps", t)
         del t
-        for imp in find_impacts(v, settings.impact, rear_delay_s=delay, speed_mps=speed):
-            s = float(odometry.value("distance_m", imp.t))
-            i = int(round((s - grid[0]) / dx))
+        for imp in find_impacts(v, s.impact, rear_delay_s=delay, speed_mps=speed):
+            at = float(odometry.value("distance_m", imp.t))
+            i = int(round((at - grid[0]) / dx))
             if 0 <= i < grid.size and usable[i]:
-                out.append(_Hit(imp, s, i))
-    return out
+                out.append(GridImpact(imp, at, i))
+    return tuple(out)
+
+
+def _lag(echo_lag_m: float | None) -> float | None:
+    """The echo's lag when there is one (finite), else None."""
+    return echo_lag_m if echo_lag_m is not None and np.isfinite(echo_lag_m) else None
 
 
 def _severity(vertical: Sequence[VerticalSignal], t0: float, t1: float) -> float:
@@ -736,6 +766,7 @@ def find_anomalies(
     echo_lag_m: float | None,
     front_offset_m: float,
     settings: DetectionSettings = DetectionSettings(),
+    hits: Sequence[GridImpact] | None = None,
 ) -> tuple[Anomaly, ...]:
     """The anomalies of one trip: the engine's detection step.
 
@@ -757,6 +788,9 @@ def find_anomalies(
     front_offset_m : float
         How far the front wheel is ahead of the phone (m).
     settings : DetectionSettings
+    hits : sequence of GridImpact, optional
+        The impacts, when :func:`grid_impacts` already found them with the same
+        grid, usable points and echo lag; found here otherwise.
 
     Returns
     -------
@@ -771,13 +805,14 @@ def find_anomalies(
     usable = usable & finite
     if not usable.any():
         return ()
-    lag = echo_lag_m if echo_lag_m is not None and np.isfinite(echo_lag_m) else None
+    lag = _lag(echo_lag_m)
+    if hits is None:
+        hits = grid_impacts(vertical, odo, grid, usable, echo_lag_m=lag, settings=s)
     resid = residual(e, dx, s.baseline_window_m, step_m=s.baseline_step_m,
                      smooth_m=s.baseline_smooth_m)
     x = _fill_gaps(e)
     sigma = local_sigma(resid, usable, dx, s.noise_window_m, step_m=s.noise_step_m)
     speed = profile.speed_mps
-    hits = _hits(vertical, odo, grid, usable, lag if lag is not None else s.default_wheelbase_m, s)
     strong = [h for h in hits if h.impact.peak_mps2 >= s.min_jolt_mps2]
     events = find_events(resid, sigma, usable, dx, s, lag_m=lag, profile=x,
                          impacts_m=[h.s_m - grid[0] for h in strong],
@@ -890,7 +925,7 @@ def _anomaly(d: Detection, x, profile: Profile, s: DetectionSettings, odo, front
                   confidence=confidence, resolved=resolved, detected_by=detected_by)
 
 
-def _impact_anomaly(h: _Hit, x, resid, sigma, profile: Profile, s: DetectionSettings, odo,
+def _impact_anomaly(h: GridImpact, x, resid, sigma, profile: Profile, s: DetectionSettings, odo,
                     front_offset_m: float, vertical, lag_i: int, usable) -> Anomaly | None:
     """An anomaly from an impact alone.
 

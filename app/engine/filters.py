@@ -1,4 +1,4 @@
-"""Zero-phase filtering in blocks: the numbers of scipy's, in the memory of the output.
+"""Filtering in blocks: the numbers of scipy's, in the memory of the output.
 
 ``scipy.signal.sosfiltfilt`` pads a copy of its input, runs the filter over it
 into a second array and backwards into a third: four arrays of the signal's
@@ -7,7 +7,9 @@ after block of :data:`BLOCK` samples, the filter's state carried from one block
 to the next, forwards into the output and then backwards over it in place. A
 recursive filter computes each sample from the previous ones the same way
 whatever the blocks, so the result is the same to the last bit
-(``tests/engine/test_filters.py``).
+(``tests/engine/test_filters.py``). :func:`running_mean` is
+``scipy.ndimage.uniform_filter1d`` the same way (ndimage holds two more copies of
+the line it filters, outside numpy's arrays).
 """
 
 from __future__ import annotations
@@ -57,6 +59,43 @@ def sosfiltfilt(sos: np.ndarray, x: np.ndarray, padlen: int | None = None, *,
     return _passes(sos, sos, x, left, right, steady=True, out=out)
 
 
+def running_mean(x: np.ndarray, size: int) -> np.ndarray:
+    """``scipy.ndimage.uniform_filter1d(x, size, mode="nearest")``, in blocks.
+
+    The mean of ``size`` values around each (``size // 2`` of them before it), the
+    ends held; computed as ndimage computes it, a running sum updated by each
+    value coming in and each going out and divided by ``size``, so the numbers are
+    ndimage's.
+
+    Examples
+    --------
+    >>> from scipy import ndimage
+    >>> x = np.random.default_rng(0).standard_normal(200_000)
+    >>> bool(np.array_equal(running_mean(x, 40), ndimage.uniform_filter1d(x, 40, mode="nearest")))
+    True
+    """
+    x = np.asarray(x, dtype=float)
+    n, before = x.size, size // 2
+
+    def padded(a: int, b: int) -> np.ndarray:  # values a..b-1 of x held at both ends
+        return x[np.clip(np.arange(a - before, b - before), 0, n - 1)]
+
+    out = np.empty(n)
+    if n == 0:
+        return out
+    total = np.cumsum(padded(0, size))[-1]  # the first window's sum, added in order
+    out[0] = total
+    for i in range(1, n, BLOCK):
+        j = min(n, i + BLOCK)
+        # the sum: each value in, each value out, in order from the window before
+        change = padded(i + size - 1, j + size - 1) - padded(i - 1, j - 1)
+        change[0] += total
+        np.cumsum(change, out=out[i:j])
+        total = out[j - 1]
+    out /= size
+    return out
+
+
 def forward_backward_padded(forward: np.ndarray, backward: np.ndarray, x: np.ndarray,
                             left: np.ndarray, right: np.ndarray, *,
                             out: np.ndarray | None = None) -> np.ndarray:
@@ -96,4 +135,4 @@ def _passes(forward: np.ndarray, backward: np.ndarray, x: np.ndarray, left: np.n
     return out
 
 
-__all__ = ["BLOCK", "forward_backward_padded", "sosfiltfilt"]
+__all__ = ["BLOCK", "forward_backward_padded", "running_mean", "sosfiltfilt"]

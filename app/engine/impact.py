@@ -48,7 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg, ndimage, signal
 
-from app.engine.filters import sosfiltfilt
+from app.engine.filters import running_mean, sosfiltfilt
 from app.engine.orientation import VerticalSignal
 from app.engine.robust import robust_sigma, runs
 
@@ -283,7 +283,10 @@ def _moving_floor(e: np.ndarray, fs: float, s: ImpactSettings,
     blocks = r[: nb * step].reshape(nb, step)
     good = np.isfinite(blocks).any(axis=1)
     med = np.full(nb, np.nan)
-    med[good] = np.nanmedian(blocks[good], axis=1)
+    for k in range(0, nb, _ROWS):  # the blocks' medians, some at a time (nanmedian copies)
+        rows = slice(k, k + _ROWS)
+        part = med[rows]
+        part[good[rows]] = np.nanmedian(blocks[rows][good[rows]], axis=1)
     centres = (np.arange(nb) + 0.5) * step
     if not good.any():  # moving only in the last partial block: one level for all
         return _scaled(np.full(e.size, float(np.nanmedian(r))), scale)
@@ -292,6 +295,10 @@ def _moving_floor(e: np.ndarray, fs: float, s: ImpactSettings,
     size = max(3, int(round(s.floor_window_s / s.floor_step_s)) | 1)
     floor = ndimage.median_filter(med, size=size, mode="nearest")
     return _scaled(np.interp(np.arange(e.size, dtype=float), centres, floor), scale)
+
+
+#: Blocks of the floor whose medians are taken at once.
+_ROWS = 4096
 
 
 def _scaled(floor: np.ndarray, scale: np.ndarray | None) -> np.ndarray:
@@ -345,7 +352,7 @@ def strength(acc: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettin
     band(z, fs, s, out=z)
     np.multiply(z, z, out=z)
     w = max(1, int(round(s.energy_window_s * fs)))
-    e = ndimage.uniform_filter1d(z, w, mode="nearest")
+    e = running_mean(z, w)
     del z
     # a running mean's sums can dip a rounding error below zero where z is tiny
     np.maximum(e, 0.0, out=e)

@@ -65,7 +65,7 @@ _RESPONSE_N = (1e-3, 20.0)
 #: Values computed at once in the long loops (frequencies of :func:`golden_car_response`,
 #: samples of :func:`_propagate`): a block's temporaries stay a few MiB, whatever the
 #: length of the profile, and the results are the same as in one block.
-_BLOCK = 1 << 16
+_BLOCK = 1 << 13
 
 
 def golden_car_system() -> tuple[np.ndarray, np.ndarray]:
@@ -429,27 +429,26 @@ def level_iri(
     dx = _check_spacing(float(d[1] - d[0]))
     sos = butter(LEVEL_BAND_ORDER, [1.0 / hi, 1.0 / lo], btype="band", fs=1.0 / dx,
                  output="sos")
-    band = np.full(p.size, np.nan)
-    for a, b in _finite_runs(p):
-        if (b - a) * dx >= 2.0 * hi:
-            run = band[a:b]
-            np.subtract(p[a:b], np.mean(p[a:b]), out=run)
-            sosfiltfilt(sos, run, out=run)
+    # the band-passed profile over the runs long enough for the filter (0 elsewhere)
+    runs = np.array([(a, b) for a, b in _finite_runs(p) if (b - a) * dx >= 2.0 * hi],
+                    dtype=np.int64).reshape(-1, 2)
+    band = np.zeros(p.size)
+    for a, b in runs.tolist():
+        run = band[a:b]
+        np.subtract(p[a:b], np.mean(p[a:b]), out=run)
+        sosfiltfilt(sos, run, out=run)
     level_per_power = 1.0 / _band_share(sos, dx, lo, hi)
     gain = iri_per_root_level(ISO8608_WAVINESS)
-    # running sums of the band's power and of its finite points, from 0 (in place)
-    finite = np.isfinite(band)
+    # running sum of the band's power, from 0 (in place)
     squared = np.square(band, out=band)
-    squared[~finite] = 0.0
     cum_power = np.zeros(p.size + 1)
     np.cumsum(squared, out=cum_power[1:])
     del band, squared
-    cum_count = np.zeros(p.size + 1, np.int64)
-    np.cumsum(finite, out=cum_count[1:])
-    del finite
     for k, (start, end) in enumerate(stretches):
         i0, i1 = np.searchsorted(d, [start - pad_m, end + pad_m])
-        count = int(cum_count[i1] - cum_count[i0])
+        # band-passed points within the window
+        count = int(np.sum(np.clip(np.minimum(runs[:, 1], i1) - np.maximum(runs[:, 0], i0),
+                                   0, None)))
         if count * dx < LEVEL_MIN_SUPPORT_M:
             continue
         power = (cum_power[i1] - cum_power[i0]) / count / amplitude_gain**2

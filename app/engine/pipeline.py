@@ -30,7 +30,7 @@ import numpy as np
 
 from app.engine.deecho import EchoEstimate, deecho, estimate_echo
 from app.engine.denoise import denoise, noise_sigma
-from app.engine.detect import DetectionSettings, find_anomalies
+from app.engine.detect import DetectionSettings, find_anomalies, grid_impacts
 from app.engine.integrate import drift_cutoff_hz
 from app.engine.iri import iri_segments, level_iri
 from app.engine.odometry import (
@@ -261,14 +261,14 @@ def _place(res: SmndResult, v: VerticalSignal, speed: np.ndarray, frame: _Frame,
     usable[i0:i1] = ok_g
 
 
-def _echo(road: RoadProfile, cfg: EngineConfig, wheelbase_m: float | None) -> EchoEstimate:
-    masked = np.where(road.usable, road.smnd_m, np.nan)
-    return estimate_echo(masked, cfg.spacing_m, wheelbase_m=wheelbase_m)
+def _usable_smnd(road: RoadProfile) -> np.ndarray:
+    """The SMND profile where it is usable, NaN elsewhere: what the echo is found in."""
+    return np.where(road.usable, road.smnd_m, np.nan)
 
 
 def deechoed(road: RoadProfile, cfg: EngineConfig, wheelbase_m: float | None) -> Deechoed:
     """Step 5: the rear axle's echo found and removed, in distance."""
-    echo = _echo(road, cfg, wheelbase_m)
+    echo = estimate_echo(_usable_smnd(road), cfg.spacing_m, wheelbase_m=wheelbase_m)
     found = echo.ratio > 0 and np.isfinite(echo.lag_m)
     elevation = road.smnd_m
     if cfg.deecho and found:
@@ -389,11 +389,17 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
     # the filters' inputs are done with: free them before the detectors' peak of memory
     del frame, probe_wheelbase
     de = deechoed(road, cfg, recording.vehicle.wheelbase_m)
-    echo = de.echo
+    echo, front_offset_m = de.echo, de.front_offset_m
+    lag = echo.lag_m if echo.ratio > 0 and np.isfinite(echo.lag_m) else None
     if vehicle.wheelbase_m is None and echo.ratio > 0 and echo.lag_from_data:
         vehicle = replace(vehicle, wheelbase_m=float(echo.lag_m), wheelbase_source="recording")
+
+    # 6. anomalies: the impacts first, found in time over whole parts before the
+    # profile's positions are built
+    hits = grid_impacts(parts.signals, odo, grid, road.usable, echo_lag_m=lag,
+                        settings=cfg.detection)
     # positions: the profile is the road under the front wheel, ahead of the phone
-    t_road = odo.time_at_distance(grid + de.front_offset_m)
+    t_road = odo.time_at_distance(grid + front_offset_m)
     lat, lon = np.interp(t_road, odo.t, odo.lat), np.interp(t_road, odo.t, odo.lon)
     del t_road  # a grid-long array no longer needed
     profile = Profile(
@@ -401,28 +407,27 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
         t=t_grid, speed_mps=np.interp(t_grid, odo.t, odo.speed_mps),
         displacement_m=road.displacement_m, smnd_m=road.smnd_m,
     )
-
-    # 6. anomalies
-    anomalies = find_anomalies(
-        profile, road.usable, parts.signals, odo,
-        echo_lag_m=echo.lag_m if echo.ratio > 0 and np.isfinite(echo.lag_m) else None,
-        front_offset_m=de.front_offset_m, settings=cfg.detection,
-    )
+    usable = road.usable
+    anomalies = find_anomalies(profile, usable, parts.signals, odo, echo_lag_m=lag,
+                               front_offset_m=front_offset_m, settings=cfg.detection,
+                               hits=hits)
+    n_parts, cuts = len(parts.signals), parts.cuts
+    del parts, hits  # the vertical acceleration of every part
 
     # 7. roughness
-    rough = roughness(profile, road.usable, cfg)
+    rough = roughness(profile, usable, cfg)
 
     diagnostics = Diagnostics(
         stabilization=car.diagram,
         echo_lag_m=float(echo.lag_m),
         echo_ratio=float(echo.ratio),
         echo_source=("recording" if echo.lag_from_data else "prior"),
-        parts=len(parts.signals),
+        parts=n_parts,
         sample_rate_hz=fs,
         smnd_frequency_hz=car.smnd_frequency_hz,
         drift_highpass_hz=highpass,
         warnings=tuple(odo.warnings) + car.warnings,
-        cuts=parts.cuts,
+        cuts=cuts,
         distance_source=odo.source,
         gps_fixes_used=int(odo.fixes_used),
         gps_fixes_rejected=int(odo.fixes_rejected),
@@ -441,7 +446,9 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
 
 def _probe_wheelbase(frame: _Frame, frequency_hz: float, damping_ratio: float) -> float | None:
     """The echo's lag (m) in the profile of a probe pass with the given car, if found."""
-    e = _echo(road_profile(frame, frequency_hz, damping_ratio), frame.cfg, None)
+    # the probe's profile is freed once its usable part is taken
+    e = estimate_echo(_usable_smnd(road_profile(frame, frequency_hz, damping_ratio)),
+                      frame.cfg.spacing_m)
     return float(e.lag_m) if e.ratio > 0 and np.isfinite(e.lag_m) else None
 
 

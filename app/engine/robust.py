@@ -9,6 +9,7 @@ range divided by 1.349 (= 2 Phi^-1(3/4)) is the same estimate from quartiles.
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 #: MAD to standard deviation of a normal distribution: 1 / Phi^-1(0.75).
 MAD_TO_SIGMA = 1.4826
@@ -16,10 +17,16 @@ MAD_TO_SIGMA = 1.4826
 IQR_TO_SIGMA = 1.349
 
 
-def robust_sigma(x: np.ndarray) -> float:
+#: Points looked at once by :func:`abs_local_max`.
+BLOCK = 1 << 16
+
+
+def robust_sigma(x: np.ndarray, *, overwrite_input: bool = False) -> float:
     """Standard deviation of ``x`` estimated from its median absolute deviation.
 
-    NaN values are ignored; an empty (or all-NaN) input gives 0.
+    NaN values are ignored; an empty (or all-NaN) input gives 0. With
+    ``overwrite_input``, a float array ``x`` with no NaN is reordered and overwritten
+    instead of copied.
 
     Examples
     --------
@@ -32,13 +39,36 @@ def robust_sigma(x: np.ndarray) -> float:
     x = np.asarray(x, dtype=float)
     finite = np.isfinite(x)
     if not finite.all():
-        x = x[finite]
+        x, overwrite_input = x[finite], True
     if x.size == 0:
         return 0.0
-    deviation = x - np.median(x)
+    centre = np.median(x, overwrite_input=overwrite_input)
+    deviation = np.subtract(x, centre, out=x if overwrite_input else None)
     np.abs(deviation, out=deviation)
     # the deviation is this function's own: the median may reorder it in place
     return float(MAD_TO_SIGMA * np.median(deviation, overwrite_input=True))
+
+
+def abs_local_max(x: np.ndarray, half: int) -> np.ndarray:
+    """Where ``|x|`` is the largest within ``half`` points either side (a boolean array).
+
+    As ``a == ndimage.maximum_filter1d(a, 2 * half + 1)`` with ``a = |x|`` (its
+    reflecting ends), found block after block, each block with ``half`` points of its
+    neighbours: no array of x's length is made but the answer.
+
+    Examples
+    --------
+    >>> abs_local_max(np.array([0.0, 2.0, -3.0, 1.0, 0.0, 0.5, 0.0]), 1).nonzero()[0]
+    array([2, 5])
+    """
+    n = x.size
+    out = np.empty(n, bool)
+    for i in range(0, n, BLOCK):
+        j = min(n, i + BLOCK)
+        a0, a1 = max(0, i - half), min(n, j + half)
+        a = np.abs(x[a0:a1])
+        out[i:j] = (a == ndimage.maximum_filter1d(a, 2 * half + 1))[i - a0: j - a0]
+    return out
 
 
 def runs(mask: np.ndarray, offset: int = 0) -> list[tuple[int, int]]:
