@@ -142,7 +142,8 @@ class RoadProfile:
 
     ``usable`` marks grid points whose samples were all usable: moving, the phone
     at rest in its holder, trusted distance, away from the edges of a part.
-    Outside trusted distance both profiles are NaN.
+    Outside trusted distance both profiles are NaN. ``displacement_m`` is float32:
+    it is kept for the trip's figure only.
     """
 
     smnd_m: np.ndarray
@@ -230,7 +231,7 @@ def road_profile(frame: _Frame, frequency_hz: float, damping_ratio: float) -> Ro
     """Step 4: SMND of every part with the given SDOF car, placed on the distance grid."""
     grid = frame.grid
     road = np.full(grid.size, np.nan)
-    disp = np.full(grid.size, np.nan)
+    disp = np.full(grid.size, np.nan, dtype=np.float32)  # for the trip's figure only
     usable = np.zeros(grid.size, bool)
     for v, speed, clean in zip(frame.parts.signals, frame.speeds, frame.cleaned, strict=True):
         _place(smnd(clean, v.fs, frequency_hz, damping_ratio, highpass_hz=frame.highpass_hz),
@@ -405,9 +406,11 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
     profile = Profile(
         distance_m=grid, elevation_m=de.elevation_m, lat=lat, lon=lon,
         t=t_grid, speed_mps=np.interp(t_grid, odo.t, odo.speed_mps),
-        displacement_m=road.displacement_m, smnd_m=road.smnd_m,
+        # for the trip's figure only: stored, never computed with again
+        displacement_m=road.displacement_m, smnd_m=road.smnd_m.astype(np.float32),
     )
     usable = road.usable
+    del road, de  # the SMND profile in float64 (its float32 copy is the profile's)
     anomalies = find_anomalies(profile, usable, parts.signals, odo, echo_lag_m=lag,
                                front_offset_m=front_offset_m, settings=cfg.detection,
                                hits=hits)

@@ -50,7 +50,9 @@ class Profile:
     ``displacement_m`` is the double-integrated body displacement (what the phone
     moved), ``smnd_m`` the road after SMND with the echo still in it, and
     ``elevation_m`` the deechoed road profile. NaN marks grid points in a gap
-    between parts of the recording.
+    between parts of the recording. ``displacement_m`` and ``smnd_m`` are kept for
+    the trip's figure only, in float32 (the engine computes in float64; the figure
+    and the stored profile, at 10 micrometres, need no more).
     """
 
     distance_m: np.ndarray
