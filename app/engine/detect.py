@@ -36,10 +36,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import ndimage
 
+from app.engine.filters import running_mean
 from app.engine.impact import Impact, ImpactSettings, find_impacts
 from app.engine.orientation import VerticalSignal
 from app.engine.results import Anomaly, Profile
-from app.engine.filters import running_mean
 from app.engine.robust import MAD_TO_SIGMA, abs_local_max, robust_sigma, runs
 
 #: The moving median's window (m) of :func:`baseline` by default (the deechoing's
