@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from app.engine.detect import residual
+from app.engine.detect import local_residual
 from app.engine.robust import abs_local_max, robust_sigma, runs
 
 #: Wiener regularisation of the echo's inverse, relative to the smallest
@@ -61,13 +61,6 @@ class EchoEstimate:
         """How far ahead of the phone the front axle is, by the lever rule:
         ``beta = r / (1 + r)`` of the wheelbase."""
         return self.lag_m * self.ratio / (1.0 + self.ratio)
-
-
-def local_residual(profile: np.ndarray, spacing_m: float) -> np.ndarray:
-    """The profile minus its local baseline (:func:`app.engine.detect.residual`); 0 in gaps."""
-    if not np.isfinite(profile).any():
-        return np.zeros(profile.size)
-    return residual(profile, spacing_m)
 
 
 def _residual_sigma(r: np.ndarray) -> float:

@@ -294,8 +294,9 @@ def baseline(profile: np.ndarray, spacing_m: float, window_m: float = BASELINE_W
     return running_mean(med, smooth)
 
 
-def residual(profile: np.ndarray, spacing_m: float, window_m: float = BASELINE_WINDOW_M, *,
-             step_m: float = 0.1, smooth_m: float = 2.0) -> np.ndarray:
+def local_residual(profile: np.ndarray, spacing_m: float,
+                   window_m: float = BASELINE_WINDOW_M, *, step_m: float = 0.1,
+                   smooth_m: float = 2.0) -> np.ndarray:
     """The profile minus its :func:`baseline` (same arguments); 0 in gaps (NaN)."""
     r = baseline(profile, spacing_m, window_m, step_m=step_m, smooth_m=smooth_m)
     np.subtract(profile, r, out=r)
@@ -556,8 +557,7 @@ def find_events(
     x = residual if profile is None else profile
     half = max(1, int(round(s.peak_window_m / dx)))
     peaks = _candidates(residual, sigma, usable, half, s)
-    size = np.abs(residual[peaks])
-    peaks = peaks[np.argsort(-size)]
+    peaks = peaks[np.argsort(-np.abs(residual[peaks]))]
     max_half = int(round(s.max_length_m / dx))
     taken = np.zeros(residual.size, bool)
     events: list[_Event] = []
@@ -581,7 +581,7 @@ def find_events(
                                            * road_sigma(x, lo2, hi2, length, dx, usable, s)))):
             continue
         events.append(_Event(lo2, pk, hi2, h, abs(h) / max(float(sigma[pk]), 1e-4), length))
-    rear = lag_m if lag_m is not None and np.isfinite(lag_m) else s.default_wheelbase_m
+    rear = s.default_wheelbase_m if _lag(lag_m) is None else lag_m
     signs = None if impact_signs is None else np.asarray(impact_signs, dtype=float)
     events = _merge_lobes(events, dx, s, lag_m, np.asarray(impacts_m, dtype=float), speed_mps,
                           rear, signs)
@@ -630,7 +630,7 @@ def _merge_lobes(events: list[_Event], dx: float, s: DetectionSettings, lag_m: f
     impact outranks one without (the profile may show a short feature's ringing
     larger than the feature), whose lobes it then takes up to ``1 / lobe_fraction``
     of its height."""
-    lag = lag_m if lag_m is not None and np.isfinite(lag_m) else 0.0
+    lag = 0.0 if _lag(lag_m) is None else lag_m
     reach = int(round((s.lobe_reach_m + lag) / dx))
     imp = np.round(impacts_m / dx).astype(int) if impacts_m.size else np.zeros(0, int)
     by_height = sorted(events, key=lambda e: -abs(e.height))
@@ -808,8 +808,8 @@ def find_anomalies(
     lag = _lag(echo_lag_m)
     if hits is None:
         hits = grid_impacts(vertical, odo, grid, usable, echo_lag_m=lag, settings=s)
-    resid = residual(e, dx, s.baseline_window_m, step_m=s.baseline_step_m,
-                     smooth_m=s.baseline_smooth_m)
+    resid = local_residual(e, dx, s.baseline_window_m, step_m=s.baseline_step_m,
+                           smooth_m=s.baseline_smooth_m)
     x = _fill_gaps(e)
     sigma = local_sigma(resid, usable, dx, s.noise_window_m, step_m=s.noise_step_m)
     speed = profile.speed_mps

@@ -263,6 +263,10 @@ def whiten(y: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettings()
     return out
 
 
+#: Blocks of the floor whose medians are taken at once.
+_ROWS = 4096
+
+
 def _moving_floor(e: np.ndarray, fs: float, s: ImpactSettings,
                   speed: np.ndarray | None = None) -> np.ndarray:
     """Moving median of the energy over ``floor_window_s`` (from block medians); with the
@@ -295,10 +299,6 @@ def _moving_floor(e: np.ndarray, fs: float, s: ImpactSettings,
     size = max(3, int(round(s.floor_window_s / s.floor_step_s)) | 1)
     floor = ndimage.median_filter(med, size=size, mode="nearest")
     return _scaled(np.interp(np.arange(e.size, dtype=float), centres, floor), scale)
-
-
-#: Blocks of the floor whose medians are taken at once.
-_ROWS = 4096
 
 
 def _scaled(floor: np.ndarray, scale: np.ndarray | None) -> np.ndarray:

@@ -25,7 +25,7 @@ def robust_sigma(x: np.ndarray, *, overwrite_input: bool = False) -> float:
     """Standard deviation of ``x`` estimated from its median absolute deviation.
 
     NaN values are ignored; an empty (or all-NaN) input gives 0. With
-    ``overwrite_input``, a float array ``x`` with no NaN is reordered and overwritten
+    ``overwrite_input``, ``x`` (a float array) may be reordered and overwritten
     instead of copied.
 
     Examples
@@ -45,7 +45,8 @@ def robust_sigma(x: np.ndarray, *, overwrite_input: bool = False) -> float:
     centre = np.median(x, overwrite_input=overwrite_input)
     deviation = np.subtract(x, centre, out=x if overwrite_input else None)
     np.abs(deviation, out=deviation)
-    # the deviation is this function's own: the median may reorder it in place
+    # the deviation is this function's own (or x, given to overwrite): the median may
+    # reorder it in place
     return float(MAD_TO_SIGMA * np.median(deviation, overwrite_input=True))
 
 
