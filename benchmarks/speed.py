@@ -36,8 +36,8 @@ STAGES = {
     "road_profile": "4. the road profile on the distance grid (both passes, SMND included)",
     "estimate_echo": "5. echo lag and ratio (both passes)",
     "deecho": "5. deechoing",
-    "find_impacts": "6. impact detector",
-    "find_anomalies": "6. anomalies (impact detector included)",
+    "grid_impacts": "6. impacts (the impact detector, before the profile's positions)",
+    "find_anomalies": "6. anomalies (the profile's events, fused with the impacts)",
     "iri_segments": "7. IRI",
 }
 
