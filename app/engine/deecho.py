@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from app.engine.detect import baseline
-from app.engine.robust import robust_sigma
+from app.engine.detect import local_residual
+from app.engine.robust import abs_local_max, robust_sigma, runs
 
 #: Wiener regularisation of the echo's inverse, relative to the smallest
 #: |H|^2 = ((1 - r) / (1 + r))^2 of the kernel: the inverse is exact but for a
@@ -51,6 +51,8 @@ WHEELBASE_RANGE_M = (1.9, 4.2)
 #: remain (a 5 to 10 s pass over one bump has too little road left to trust it).
 ROUGHNESS_GUARD_M = 5.0
 ROUGHNESS_MIN_M = 200.0
+#: The roughness's autocorrelation's scatter is read every this many metres of lag.
+ROUGHNESS_SCATTER_STEP_M = 0.25
 #: The roughness's autocorrelation at the lag must be at least this, and this many
 #: times its scatter at lags of 6 to 30 m, for the lag to count (tuning seeds: a
 #: real echo gave 0.1 to 0.55 and 6 to 23 times the scatter).
@@ -88,17 +90,9 @@ class EchoEstimate:
         return self.lag_m * self.ratio / (1.0 + self.ratio)
 
 
-def local_residual(profile: np.ndarray, spacing_m: float) -> np.ndarray:
-    """The profile minus its local baseline (:func:`app.engine.detect.baseline`); 0 in gaps."""
-    finite = np.isfinite(profile)
-    if not finite.any():
-        return np.zeros(profile.size)
-    return np.where(finite, profile - baseline(profile, spacing_m), 0.0)
-
-
 def _residual_sigma(r: np.ndarray) -> float:
     """The robust sigma of a :func:`local_residual`, its gaps (zeros) left out."""
-    return robust_sigma(r[r != 0.0])
+    return robust_sigma(r[r != 0.0], overwrite_input=True)
 
 
 def _strong_mask(r: np.ndarray, spacing_m: float, k: float, reach_m: float) -> np.ndarray:
@@ -149,13 +143,22 @@ def estimate_echo(
     # the slope of the strong features: its autocorrelation is as narrow as their
     # edges, so a 4 m hump's own width does not hide the echo's peak
     slope = np.gradient(r)
-    if not mask.any():
+    strong = np.flatnonzero(mask)
+    if not np.any(slope[strong]):
         return EchoEstimate(wheelbase_m or float("nan"), 0.0, wheelbase_m is None, 0.0, 0)
+    n = slope.size
     if wheelbase_m is not None:
-        lag_m, strength = wheelbase_m, _correlation_at(mask, slope, wheelbase_m / spacing_m)
+        lag_m = wheelbase_m
+        k = wheelbase_m / spacing_m
+        j = max(0, min(int(np.floor(k)), n - 2))
+        strength = float(np.interp(k, (j, j + 1), _correlation(slope, strong, (j, j + 1))))
         trusted = True
     else:
-        lag_m, strength = _features_lag(mask, slope, spacing_m)
+        # the strong features' slopes against the whole profile's: an echo weaker than
+        # the threshold still shows one lag behind its feature
+        first, last = _lag_range(n, spacing_m)
+        lag_m, strength = _highest_peak(_correlation(slope, strong, range(first, last + 1)),
+                                        first, spacing_m)
         rough = _roughness_lag(mask, slope, r != 0.0, spacing_m)
         trusted = rough is not None
         if trusted and (not np.isfinite(lag_m) or strength < min_strength
@@ -163,6 +166,7 @@ def estimate_echo(
             lag_m, strength = rough
         elif not np.isfinite(lag_m):
             return EchoEstimate(float("nan"), 0.0, True, 0.0, 0)
+    del mask, slope, strong
     if strength < min_strength and not trusted:
         return EchoEstimate(lag_m, 0.0, wheelbase_m is None, strength, 0)
     ratio, fronts = _peak_ratio(r, spacing_m, lag_m)
@@ -181,41 +185,43 @@ def estimate_echo(
     return EchoEstimate(lag_m, ratio, wheelbase_m is None, strength, len(fronts))
 
 
-def _cross_correlation(mask: np.ndarray, slope: np.ndarray) -> np.ndarray:
-    """The strong features' slopes against the whole profile's, normalised at lag 0:
-    an echo weaker than the threshold still shows one lag behind its feature."""
-    w = np.where(mask, slope, 0.0)
-    n = w.size
-    nfft = 1 << int(np.ceil(np.log2(2 * n)))
-    ac = np.fft.irfft(np.conj(np.fft.rfft(w, nfft)) * np.fft.rfft(slope, nfft), nfft)[:n]
-    return ac / ac[0]
+def _correlation(slope: np.ndarray, strong: np.ndarray, lags) -> np.ndarray:
+    """The strong points' slopes against the whole slope at each lag ``k``:
+    ``sum over strong i of slope[i] slope[i + k]``, over the same at lag 0.
+
+    Summed over the strong points alone (a few per cent of the profile), lag by lag:
+    only the lags of plausible wheelbases are needed, where a correlation by FFT
+    would take spectra of twice the profile's length.
+    """
+    weight = slope[strong]
+
+    def at(k: int) -> float:
+        m = int(np.searchsorted(strong, slope.size - k))  # the points with i + k inside
+        return float(np.sum(weight[:m] * slope[strong[:m] + k]))
+
+    return np.array([at(k) for k in lags]) / at(0)
 
 
-def _correlation_at(mask: np.ndarray, slope: np.ndarray, lag: float) -> float:
-    ac = _cross_correlation(mask, slope)
-    return float(np.interp(lag, np.arange(ac.size), ac))
-
-
-def _highest_peak(ac: np.ndarray, spacing_m: float) -> tuple[float, float]:
-    """The highest local maximum of ``ac`` within :data:`WHEELBASE_RANGE_M`, between
-    grid points by a parabola: (lag m, value); (NaN, 0) when there is none."""
+def _lag_range(n: int, spacing_m: float) -> tuple[int, int]:
+    """The grid lags searched for the wheelbase (:data:`WHEELBASE_RANGE_M`), one more
+    either side for the local maxima's neighbours."""
     lo, hi = WHEELBASE_RANGE_M
-    i_lo = max(2, int(np.floor(lo / spacing_m)))
-    i_hi = min(ac.size - 2, int(np.ceil(hi / spacing_m)))
-    if i_hi < i_lo:
-        return float("nan"), 0.0
-    inner = np.arange(i_lo, i_hi + 1)
+    return max(2, int(np.floor(lo / spacing_m))) - 1, min(n - 2, int(np.ceil(hi / spacing_m))) + 1
+
+
+def _highest_peak(ac: np.ndarray, first: int, spacing_m: float) -> tuple[float, float]:
+    """The highest local maximum of ``ac`` (the correlation at lags ``first``,
+    ``first + 1``, ...), between grid points by a parabola: (lag m, value); (NaN, 0)
+    when there is none."""
+    inner = np.arange(1, ac.size - 1)
     local = inner[(ac[inner] >= ac[inner - 1]) & (ac[inner] >= ac[inner + 1])]
     if local.size == 0:
         return float("nan"), 0.0
     i = int(local[np.argmax(ac[local])])
-    return _vertex(np.arange(ac.size) * spacing_m, -ac, i), float(ac[i])
-
-
-def _features_lag(mask: np.ndarray, slope: np.ndarray, spacing_m: float) -> tuple[float, float]:
-    """The lag (m) at which the strong features' slopes meet themselves again, and
-    the normalised correlation there."""
-    return _highest_peak(_cross_correlation(mask, slope), spacing_m)
+    y0, y1, y2 = ac[i - 1], ac[i], ac[i + 1]
+    den = y0 - 2 * y1 + y2
+    frac = 0.5 * (y0 - y2) / den if den < 0 else 0.0
+    return (first + i + float(np.clip(frac, -0.5, 0.5))) * spacing_m, float(ac[i])
 
 
 def _roughness_lag(mask: np.ndarray, slope: np.ndarray, inside: np.ndarray,
@@ -228,20 +234,29 @@ def _roughness_lag(mask: np.ndarray, slope: np.ndarray, inside: np.ndarray,
     autocorrelation is a narrow peak at 0 and, through the two axles, a second one
     at the wheelbase (of height ``r / (1 + r^2)`` for an echo ratio ``r``); a hump
     longer than the wheelbase, whose edges correlate at lags near it, is left out.
+    The scatter is taken at every :data:`ROUGHNESS_SCATTER_STEP_M` of 6 to 30 m.
+    Summed lag by lag over views of one array, as :func:`_correlation` is.
     """
     guard = int(round(ROUGHNESS_GUARD_M / spacing_m))
-    near = ndimage.maximum_filter1d(mask, size=2 * guard + 1)
-    keep = inside & ~near
+    keep = ndimage.maximum_filter1d(mask, size=2 * guard + 1)
+    np.logical_not(keep, out=keep)
+    keep &= inside
     if keep.sum() * spacing_m < ROUGHNESS_MIN_M:
         return None
     w = np.where(keep, slope, 0.0)
+    del keep
     n = w.size
-    nfft = 1 << int(np.ceil(np.log2(2 * n)))
-    spec = np.fft.rfft(w, nfft)
-    ac = np.fft.irfft(spec.real ** 2 + spec.imag ** 2, nfft)[:n]
-    ac /= ac[0]
-    lag_m, value = _highest_peak(ac, spacing_m)
-    far = ac[int(6.0 / spacing_m) : int(30.0 / spacing_m)]
+
+    def at(k: int) -> float:
+        return float(np.dot(w[: n - k], w[k:]))
+
+    zero = at(0)
+    first, last = _lag_range(n, spacing_m)
+    lag_m, value = _highest_peak(np.array([at(k) for k in range(first, last + 1)]) / zero,
+                                 first, spacing_m)
+    step = max(1, int(round(ROUGHNESS_SCATTER_STEP_M / spacing_m)))
+    far = np.array([at(k) for k in range(int(6.0 / spacing_m), min(int(30.0 / spacing_m), n),
+                                         step)]) / zero
     if not np.isfinite(lag_m) or far.size < 2:
         return None
     if value < ROUGHNESS_MIN_STRENGTH or value < ROUGHNESS_MIN_SIGNIFICANCE * np.std(far):
@@ -309,10 +324,9 @@ def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, l
     and where those features are."""
     sigma = _residual_sigma(r)
     thr = max(5.0 * sigma, 0.01)
-    a = np.abs(r)
     half = max(1, int(round(0.5 * lag_m / spacing_m)))
-    is_peak = (a == ndimage.maximum_filter(a, size=2 * half + 1)) & (a > thr)
-    peaks = np.flatnonzero(is_peak)
+    peaks = np.flatnonzero(abs_local_max(r, half))
+    peaks = peaks[np.abs(r[peaks]) > thr]
     lag = lag_m / spacing_m
     tol = max(2, int(round(0.25 / spacing_m)))
     ratios, fronts = [], []
@@ -328,27 +342,30 @@ def _peak_ratio(r: np.ndarray, spacing_m: float, lag_m: float) -> tuple[float, l
         if qb - tol >= 0:
             before = r[qb - tol : qb + tol + 1]
             strongest = before[np.argmax(np.abs(before))]
-            if abs(strongest) > 0.5 * a[p] and np.sign(strongest) == np.sign(r[p]):
+            if abs(strongest) > 0.5 * abs(r[p]) and np.sign(strongest) == np.sign(r[p]):
                 continue
         # a feature longer than half the lag merges with its echo (a hump or a table
         # and its echo make one plateau, whose ends are no Peak1 and Peak2)
-        if _half_width(r, p) > SHORT_SHARE * lag:
+        if _half_width(r, p, int(lag)) > SHORT_SHARE * lag:
             continue
-        if np.sign(p2) == np.sign(r[p]) and abs(p2) > 0.2 * a[p]:
-            ratios.append(abs(p2) / a[p])
+        if np.sign(p2) == np.sign(r[p]) and abs(p2) > 0.2 * abs(r[p]):
+            ratios.append(abs(p2) / abs(r[p]))
             fronts.append(int(p))
     if not ratios:
         return 0.0, []
     return float(np.median(ratios)), fronts
 
 
-def _half_width(r: np.ndarray, p: int) -> int:
-    """How many grid points around ``p`` the residual stays beyond half of ``r[p]``."""
+def _half_width(r: np.ndarray, p: int, limit: int) -> int:
+    """How many grid points around ``p`` the residual stays beyond half of ``r[p]``,
+    looking at most ``limit`` points either side."""
     half = 0.5 * r[p]
-    beyond = (r > half) if r[p] > 0 else (r < half)
-    left = np.flatnonzero(~beyond[:p][::-1])
-    right = np.flatnonzero(~beyond[p:])
-    return int((left[0] if left.size else p) + (right[0] if right.size else r.size - p))
+    seg = r[max(0, p - limit): p + limit + 1] * np.sign(r[p])
+    q = p - max(0, p - limit)
+    below = seg < abs(half)
+    left = np.flatnonzero(below[:q][::-1])
+    right = np.flatnonzero(below[q:])
+    return int((left[0] if left.size else q) + (right[0] if right.size else seg.size - q))
 
 
 def wiener_regularisation(ratio: float) -> float:
@@ -388,21 +405,27 @@ def deecho(
     out = np.array(profile, dtype=float)
     if ratio <= 0 or not np.isfinite(lag_m):
         return out
-    finite = np.isfinite(out)
-    labels, count = ndimage.label(finite)
-    for k in range(1, count + 1):
-        idx = np.flatnonzero(labels == k)
-        seg = out[idx]
+    for i0, i1 in runs(np.isfinite(out)):
+        seg = out[i0:i1]
         pad = int(np.ceil(4 * lag_m / spacing_m))
         x = np.concatenate((np.full(pad, seg[0]), seg, np.full(pad, seg[-1])))
         nfft = 1 << int(np.ceil(np.log2(x.size + pad)))
         base = x[0]
-        spec = np.fft.rfft(x - base, nfft)
-        freq = np.fft.rfftfreq(nfft, d=spacing_m)
-        h = 1.0 + ratio * np.exp(-2j * np.pi * freq * lag_m)
+        x -= base
+        spec = np.fft.rfft(x, nfft)
+        del x
+        h = 1.0 + ratio * np.exp(-2j * np.pi * np.fft.rfftfreq(nfft, d=spacing_m) * lag_m)
         if keep_static_gain:
             h /= 1.0 + ratio
         lam = wiener_regularisation(ratio) if regularisation is None else regularisation
-        y = np.fft.irfft(spec * np.conj(h) / (np.abs(h) ** 2 + lam), nfft)
-        out[idx] = y[pad : pad + seg.size] + base
+        gain = np.abs(h) ** 2 + lam
+        inverse = spec * np.conj(h)
+        del spec, h
+        inverse /= gain
+        del gain
+        y = np.fft.irfft(inverse, nfft)
+        del inverse
+        y = y[pad : pad + seg.size]
+        y += base
+        out[i0:i1] = y
     return out

@@ -36,16 +36,19 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import ndimage
 
+from app.engine.filters import running_mean
 from app.engine.impact import Impact, ImpactSettings, find_impacts
 from app.engine.orientation import VerticalSignal
 from app.engine.results import Anomaly, Profile
-from app.engine.robust import MAD_TO_SIGMA, robust_sigma
+from app.engine.robust import MAD_TO_SIGMA, abs_local_max, robust_sigma, runs
 
 #: The moving median's window (m) of :func:`baseline` by default (the deechoing's
 #: residual uses it too): more than twice the common features (humps up to 4 m).
 BASELINE_WINDOW_M = 10.0
 #: The window (m) of the moving robust deviation of the residual by default.
 NOISE_WINDOW_M = 60.0
+#: Grid points interpolated at once from a sub-grid.
+_BLOCK = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -261,15 +264,34 @@ class Detection:
 
 def _coarse_filter(x: np.ndarray, step: int, size: int, fn) -> np.ndarray:
     coarse = fn(x[::step], size=max(3, size | 1), mode="nearest")
-    return np.interp(np.arange(x.size), np.arange(0, x.size, step)[: coarse.size], coarse)
+    return _from_coarse(coarse, step, x.size)
+
+
+def _from_coarse(coarse: np.ndarray, step: int, n: int) -> np.ndarray:
+    """Values on the sub-grid of every ``step``-th point, interpolated back to all ``n``
+    (block after block: no array of the ``n`` indices)."""
+    at = np.arange(0, n, step, dtype=float)[: coarse.size]
+    out = np.empty(n)
+    for i in range(0, n, _BLOCK):
+        out[i: i + _BLOCK] = np.interp(np.arange(i, min(n, i + _BLOCK), dtype=float), at, coarse)
+    return out
 
 
 def _fill_gaps(profile: np.ndarray) -> np.ndarray:
-    finite = np.isfinite(profile)
-    x = np.array(profile, dtype=float)
-    if not finite.all():
-        idx = np.arange(x.size)
-        x[~finite] = np.interp(idx[~finite], idx[finite], x[finite]) if finite.any() else 0.0
+    """The profile with its gaps (NaN) bridged linearly and held at the ends (0 when all
+    NaN): a copy when there are gaps, the profile itself when there are none."""
+    x = np.asarray(profile, dtype=float)
+    finite = np.isfinite(x)
+    if finite.all():
+        return x
+    x = x.copy()
+    if not finite.any():
+        x[:] = 0.0
+        return x
+    for a, b in runs(~finite):
+        # a gap lies between two finite neighbours (one at either end of the profile)
+        ends = [i for i in (a - 1, b) if 0 <= i < x.size]
+        x[a:b] = np.interp(np.arange(a, b, dtype=float), ends, x[ends])
     return x
 
 
@@ -289,11 +311,21 @@ def baseline(profile: np.ndarray, spacing_m: float, window_m: float = BASELINE_W
     >>> bool(abs(b[1000] - 0.001 * s[1000]) < 0.002)
     True
     """
-    x = _fill_gaps(profile)
     step = max(1, int(round(step_m / spacing_m)))
-    med = _coarse_filter(x, step, int(round(window_m / (spacing_m * step))), ndimage.median_filter)
+    med = _coarse_filter(_fill_gaps(profile), step, int(round(window_m / (spacing_m * step))),
+                         ndimage.median_filter)
     smooth = max(1, int(round(smooth_m / spacing_m)))
-    return ndimage.uniform_filter1d(med, smooth, mode="nearest")
+    return running_mean(med, smooth)
+
+
+def local_residual(profile: np.ndarray, spacing_m: float,
+                   window_m: float = BASELINE_WINDOW_M, *, step_m: float = 0.1,
+                   smooth_m: float = 2.0) -> np.ndarray:
+    """The profile minus its :func:`baseline` (same arguments); 0 in gaps (NaN)."""
+    r = baseline(profile, spacing_m, window_m, step_m=step_m, smooth_m=smooth_m)
+    np.subtract(profile, r, out=r)
+    r[~np.isfinite(profile)] = 0.0
+    return r
 
 
 def local_sigma(residual: np.ndarray, usable: np.ndarray, spacing_m: float,
@@ -301,15 +333,16 @@ def local_sigma(residual: np.ndarray, usable: np.ndarray, spacing_m: float,
     """Moving robust standard deviation of the usable residual: ``MAD_TO_SIGMA``
     times the moving median of |residual| (the residual's median is zero by
     construction), over ``window_m`` on a ``step_m`` sub-grid."""
-    a = np.where(usable, np.abs(residual), np.nan)
     step = max(1, int(round(step_m / spacing_m)))
-    coarse = a[::step]
+    coarse = np.where(usable[::step], np.abs(residual[::step]), np.nan)
     good = np.isfinite(coarse)
     fill = np.nanmedian(coarse) if good.any() else 0.0
     coarse = np.where(good, coarse, fill)
     size = max(3, int(round(window_m / (spacing_m * step))) | 1)
     med = ndimage.median_filter(coarse, size=size, mode="nearest")
-    return MAD_TO_SIGMA * np.interp(np.arange(a.size), np.arange(0, a.size, step)[: med.size], med)
+    sigma = _from_coarse(med, step, residual.size)
+    sigma *= MAD_TO_SIGMA
+    return sigma
 
 
 def _confidence(excess: float, offset: float, scale: float) -> float:
@@ -325,6 +358,36 @@ def _walk(r: np.ndarray, p: int, level: float, limit: int) -> tuple[int, int]:
     while hi < r.size - 1 and hi - p < limit and r[hi + 1] > level:
         hi += 1
     return lo, hi
+
+
+def _extent(residual: np.ndarray, sign: float, p: int, level: float,
+            limit: int) -> tuple[int, int]:
+    """:func:`_walk` over ``sign * residual``, of which it reads only ``limit`` either side."""
+    a = max(0, p - limit)
+    lo, hi = _walk(sign * residual[a: p + limit + 1], p - a, level, limit)
+    return a + lo, a + hi
+
+
+def _threshold(sigma, s: DetectionSettings):
+    """The height an event must reach where the residual's local deviation is ``sigma``
+    (a number, or an array: then a new one, built in place)."""
+    height = np.multiply(s.snr, sigma)
+    return np.maximum(s.min_height_m, height, out=height if np.ndim(height) else None)
+
+
+def _candidates(residual: np.ndarray, sigma: np.ndarray, usable: np.ndarray, half: int,
+                s: DetectionSettings) -> np.ndarray:
+    """The usable grid points where |residual| is the largest within ``half`` points
+    either side and above ``candidate_share`` of the threshold, in order."""
+    peak = abs_local_max(residual, half)
+    peak &= usable
+    at = np.flatnonzero(peak)
+    return at[np.abs(residual[at]) > s.candidate_share * _threshold(sigma[at], s)]
+
+
+def _slack(speed_mps: float, dx: float, s: DetectionSettings) -> int:
+    """How far (grid points) an impact may lie outside an event's extent at this speed."""
+    return int(round(float(s.match_slack_m + s.match_slack_s * np.nan_to_num(speed_mps)) / dx))
 
 
 def side_line(
@@ -474,7 +537,7 @@ def find_events(
     profile: np.ndarray | None = None,
     impacts_m: Sequence[float] = (),
     impact_signs: Sequence[int] | None = None,
-    slack_m: float | np.ndarray = 1.0,
+    speed_mps: float | np.ndarray = 0.0,
 ) -> list[Detection]:
     """Events of the profile in order along it, lobes merged into their event.
 
@@ -499,8 +562,10 @@ def find_events(
     impact_signs : sequence of int, optional
         The impacts' first swings (+1 up, -1 down): an impact between two events
         goes to one of its own sign.
-    slack_m : float or (n,) array
-        How far (m) an impact may lie outside an event's extent and still be its.
+    speed_mps : float or (n,) array
+        The car's speed along the profile (m/s): an impact may lie
+        ``match_slack_m`` plus ``match_slack_s`` of travel outside an event's
+        extent and still be its.
 
     Examples
     --------
@@ -514,21 +579,17 @@ def find_events(
     s = settings
     dx = spacing_m
     x = residual if profile is None else profile
-    a = np.abs(residual)
-    thr = np.maximum(s.min_height_m, s.snr * sigma)
     half = max(1, int(round(s.peak_window_m / dx)))
-    is_peak = (a == ndimage.maximum_filter1d(a, 2 * half + 1)) & (a > s.candidate_share * thr) \
-        & usable
-    peaks = np.flatnonzero(is_peak)
-    peaks = peaks[np.argsort(-a[peaks])]
+    peaks = _candidates(residual, sigma, usable, half, s)
+    peaks = peaks[np.argsort(-np.abs(residual[peaks]))]
     max_half = int(round(s.max_length_m / dx))
-    taken = np.zeros(a.size, bool)
+    taken = np.zeros(residual.size, bool)
     events: list[_Event] = []
     for p in peaks:
         if taken[p]:
             continue
         sign = float(np.sign(residual[p]))
-        lo, hi = _walk(sign * residual, p, s.edge_fraction * a[p], max_half)
+        lo, hi = _extent(residual, sign, p, s.edge_fraction * abs(residual[p]), max_half)
         got = measure(x, lo, hi, sign, dx, s)
         if got is None:
             taken[lo: hi + 1] = True
@@ -536,7 +597,7 @@ def find_events(
         lo2, pk, hi2, h = got
         taken[min(lo, lo2): max(hi, hi2) + 1] = True
         length = feature_length_m(x, lo2, pk, hi2, h, dx, s)
-        if (abs(h) < thr[pk] or not usable[lo2: hi2 + 1].all()
+        if (abs(h) < _threshold(sigma[pk], s) or not usable[lo2: hi2 + 1].all()
                 or length < s.min_length_m or length > s.max_length_m
                 or (h < 0 and length > s.max_pothole_length_m)
                 or (length > s.hump_m and abs(h) < s.min_hump_height_m)
@@ -545,10 +606,10 @@ def find_events(
                                            * road_sigma(x, lo2, hi2, length, dx, usable, s)))):
             continue
         events.append(_Event(lo2, pk, hi2, h, abs(h) / max(float(sigma[pk]), 1e-4), length))
-    rear = lag_m if lag_m is not None and np.isfinite(lag_m) else s.default_wheelbase_m
+    rear = s.default_wheelbase_m if _lag(lag_m) is None else lag_m
     signs = None if impact_signs is None else np.asarray(impact_signs, dtype=float)
-    events = _merge_lobes(events, dx, s, lag_m, np.asarray(impacts_m, dtype=float), slack_m, rear,
-                          signs)
+    events = _merge_lobes(events, dx, s, lag_m, np.asarray(impacts_m, dtype=float), speed_mps,
+                          rear, signs)
     out = []
     for e in events:
         conf = _confidence(e.snr - s.snr, s.confidence_offset, s.confidence_scale)
@@ -587,21 +648,20 @@ def _owners(spans: Sequence[tuple[int, int, int]], hits: np.ndarray, lag_i: int,
 
 
 def _merge_lobes(events: list[_Event], dx: float, s: DetectionSettings, lag_m: float | None,
-                 impacts_m: np.ndarray, slack_m, rear_lag_m: float,
+                 impacts_m: np.ndarray, speed_mps, rear_lag_m: float,
                  impact_signs: np.ndarray | None = None) -> list[_Event]:
     """Drop an event overlapping a stronger one, or lying within its lobe reach with
     no impact of its own and weaker than it by ``lobe_fraction``; an event with an
     impact outranks one without (the profile may show a short feature's ringing
     larger than the feature), whose lobes it then takes up to ``1 / lobe_fraction``
     of its height."""
-    lag = lag_m if lag_m is not None and np.isfinite(lag_m) else 0.0
+    lag = 0.0 if _lag(lag_m) is None else lag_m
     reach = int(round((s.lobe_reach_m + lag) / dx))
     imp = np.round(impacts_m / dx).astype(int) if impacts_m.size else np.zeros(0, int)
     by_height = sorted(events, key=lambda e: -abs(e.height))
 
     def k(e: _Event) -> int:
-        v = slack_m[e.peak] if np.ndim(slack_m) else slack_m
-        return int(round(float(v) / dx))
+        return _slack(speed_mps[e.peak] if np.ndim(speed_mps) else speed_mps, dx, s)
 
     owner = _owners([(e.lo, e.hi, k(e)) for e in by_height], imp, int(round(rear_lag_m / dx)),
                     [e.height for e in by_height], impact_signs)
@@ -657,34 +717,56 @@ def width_m(detection: Detection, spacing_m: float, residual: np.ndarray, fracti
 
 
 @dataclass(frozen=True)
-class _Hit:
-    """An impact placed on the profile's grid."""
+class GridImpact:
+    """An impact placed on the profile's grid: its front wheel's hit at ``s_m`` (m, the
+    odometry's distance), on grid point ``index``."""
 
     impact: Impact
-    s_m: float  # grid position of the front wheel's hit
+    s_m: float
     index: int
 
 
-def _rear_delay(v: VerticalSignal, odometry, lag_m: float) -> np.ndarray:
-    """Seconds from the front wheel's passage to the rear wheel's, at every sample."""
-    t = v.t
+def _rear_delay(t: np.ndarray, odometry, lag_m: float) -> np.ndarray:
+    """Seconds from the front wheel's passage to the rear wheel's, at the times ``t``."""
     s = odometry.value("distance_m", t)
-    return odometry.time_at_distance(s + lag_m) - t
+    s += lag_m
+    delay = odometry.time_at_distance(s)
+    delay -= t
+    return delay
 
 
-def _hits(vertical: Sequence[VerticalSignal], odometry, grid: np.ndarray, usable: np.ndarray,
-          lag_m: float, settings: DetectionSettings) -> list[_Hit]:
+def grid_impacts(vertical: Sequence[VerticalSignal], odometry, grid: np.ndarray,
+                 usable: np.ndarray, *, echo_lag_m: float | None,
+                 settings: DetectionSettings = DetectionSettings()) -> tuple[GridImpact, ...]:
+    """The impacts of every part (:func:`app.engine.impact.find_impacts`) whose front
+    wheel's hit falls on a usable grid point, in the parts' order.
+
+    They need the time signals, the odometry and the grid, not the profile: the
+    pipeline finds them before the profile's positions are built, so that their
+    filters, which run over whole parts, do not add to that memory. The rear axle's
+    hit is looked for ``echo_lag_m`` later (``default_wheelbase_m`` without a lag).
+    """
+    s = settings
+    lag_m = _lag(echo_lag_m)
+    lag_m = s.default_wheelbase_m if lag_m is None else lag_m
     out = []
     dx = float(grid[1] - grid[0]) if grid.size > 1 else 1.0
     for v in vertical:
-        delay = _rear_delay(v, odometry, lag_m)
-        speed = odometry.value("speed_mps", v.t)
-        for imp in find_impacts(v, settings.impact, rear_delay_s=delay, speed_mps=speed):
-            s = float(odometry.value("distance_m", imp.t))
-            i = int(round((s - grid[0]) / dx))
+        t = v.t
+        delay = _rear_delay(t, odometry, lag_m)
+        speed = odometry.value("speed_mps", t)
+        del t
+        for imp in find_impacts(v, s.impact, rear_delay_s=delay, speed_mps=speed):
+            at = float(odometry.value("distance_m", imp.t))
+            i = int(round((at - grid[0]) / dx))
             if 0 <= i < grid.size and usable[i]:
-                out.append(_Hit(imp, s, i))
-    return out
+                out.append(GridImpact(imp, at, i))
+    return tuple(out)
+
+
+def _lag(echo_lag_m: float | None) -> float | None:
+    """The echo's lag when there is one (finite), else None."""
+    return echo_lag_m if echo_lag_m is not None and np.isfinite(echo_lag_m) else None
 
 
 def _severity(vertical: Sequence[VerticalSignal], t0: float, t1: float) -> float:
@@ -709,6 +791,7 @@ def find_anomalies(
     echo_lag_m: float | None,
     front_offset_m: float,
     settings: DetectionSettings = DetectionSettings(),
+    hits: Sequence[GridImpact] | None = None,
 ) -> tuple[Anomaly, ...]:
     """The anomalies of one trip: the engine's detection step.
 
@@ -730,6 +813,9 @@ def find_anomalies(
     front_offset_m : float
         How far the front wheel is ahead of the phone (m).
     settings : DetectionSettings
+    hits : sequence of GridImpact, optional
+        The impacts, when :func:`grid_impacts` already found them with the same
+        grid, usable points and echo lag; found here otherwise.
 
     Returns
     -------
@@ -739,26 +825,26 @@ def find_anomalies(
     odo = odometry
     dx = profile.spacing_m
     grid = profile.distance_m
-    t_road = odo.time_at_distance(grid + front_offset_m)
     e = profile.elevation_m
     finite = np.isfinite(e)
     usable = usable & finite
     if not usable.any():
         return ()
-    lag = echo_lag_m if echo_lag_m is not None and np.isfinite(echo_lag_m) else None
+    lag = _lag(echo_lag_m)
+    if hits is None:
+        hits = grid_impacts(vertical, odo, grid, usable, echo_lag_m=lag, settings=s)
+    resid = local_residual(e, dx, s.baseline_window_m, step_m=s.baseline_step_m,
+                           smooth_m=s.baseline_smooth_m)
     x = _fill_gaps(e)
-    resid = np.where(finite, x - baseline(x, dx, s.baseline_window_m, step_m=s.baseline_step_m,
-                                          smooth_m=s.baseline_smooth_m), 0.0)
     sigma = local_sigma(resid, usable, dx, s.noise_window_m, step_m=s.noise_step_m)
-    slack = s.match_slack_m + s.match_slack_s * np.nan_to_num(profile.speed_mps)
-    hits = _hits(vertical, odo, grid, usable, lag if lag is not None else s.default_wheelbase_m, s)
+    speed = profile.speed_mps
     strong = [h for h in hits if _felt_hard(h.impact, s)]
     events = find_events(resid, sigma, usable, dx, s, lag_m=lag, profile=x,
                          impacts_m=[h.s_m - grid[0] for h in strong],
-                         impact_signs=[h.impact.first_sign for h in strong], slack_m=slack)
+                         impact_signs=[h.impact.first_sign for h in strong], speed_mps=speed)
     lag_i = int(round((lag if lag is not None else s.default_wheelbase_m) / dx))
     events = sorted(events, key=lambda d: -abs(d.height_m))
-    owner = _owners([(d.start, d.end, int(round(slack[d.peak] / dx))) for d in events],
+    owner = _owners([(d.start, d.end, _slack(speed[d.peak], dx, s)) for d in events],
                     np.array([h.index for h in hits], dtype=int), lag_i,
                     [d.height_m for d in events],
                     np.array([h.impact.first_sign for h in hits], dtype=float))
@@ -776,7 +862,7 @@ def find_anomalies(
             c_imp = _confidence(best - s.impact.pair_threshold, s.confidence_offset,
                                 s.impact_confidence_scale)
             conf = 1.0 - (1.0 - conf) * (1.0 - c_imp)
-        out.append(_anomaly(d, x, profile, s, odo, t_road, vertical, lag_i, conf, by))
+        out.append(_anomaly(d, x, profile, s, odo, front_offset_m, vertical, lag_i, conf, by))
     # impacts with no event of their own; the strongest first claims its rear hit's place
     for j in sorted(range(len(hits)), key=lambda j: -hits[j].impact.strength):
         if claimed[j]:
@@ -784,12 +870,12 @@ def find_anomalies(
         h = hits[j]
         if not _felt_hard(h.impact, s) or h.impact.strength < s.alone_strength:
             continue
-        k = int(round(slack[h.index] / dx))
+        k = _slack(speed[h.index], dx, s)
         near = [i for i, g in enumerate(hits) if abs(g.index - h.index) <= k
                 or abs(abs(g.index - h.index) - lag_i) <= k]
         claimed[near] = True
-        out.append(_impact_anomaly(h, x, resid, sigma, profile, s, odo, t_road, vertical, lag_i,
-                                   usable))
+        out.append(_impact_anomaly(h, x, resid, sigma, profile, s, odo, front_offset_m, vertical,
+                                   lag_i, usable))
     return tuple(sorted((a for a in out if a is not None and _felt(a, s)),
                         key=lambda a: a.centre_m))
 
@@ -799,6 +885,18 @@ def _felt_hard(impact: Impact, s: DetectionSettings) -> bool:
     axles hit a wheelbase apart (``soft_pair_strength``)."""
     return impact.peak_mps2 >= s.min_jolt_mps2 or (
         np.isfinite(impact.t_rear) and impact.strength >= s.soft_pair_strength)
+
+
+def _pair(i: float, n: int) -> int:
+    """The first of the two grid points (of ``n``) around the fractional index ``i``."""
+    return max(0, min(int(np.floor(i)), n - 2))
+
+
+def _at(values: np.ndarray, i: float) -> float:
+    """``values`` on the grid linearly interpolated at the fractional index ``i``: as
+    ``np.interp(i, np.arange(n), values)``, reading two of them."""
+    j = _pair(i, values.size)
+    return float(np.interp(i, (j, j + 1), values[j: j + 2]))
 
 
 def _felt(a: Anomaly, s: DetectionSettings) -> bool:
@@ -849,18 +947,18 @@ def _rate(vertical: Sequence[VerticalSignal]) -> float:
     return float(vertical[0].fs) if vertical else 100.0
 
 
-def _anomaly(d: Detection, x, profile: Profile, s: DetectionSettings, odo, t_road: np.ndarray,
+def _anomaly(d: Detection, x, profile: Profile, s: DetectionSettings, odo, front_offset_m: float,
              vertical, lag_i: int, confidence: float, detected_by: str) -> Anomaly:
     length = d.length_m
     speed = float(profile.speed_mps[d.peak])
     resolved = length >= resolvable_length_m(speed, _rate(vertical), s)
-    return _build(profile, odo, t_road, vertical, s, lag_i,
+    return _build(profile, odo, front_offset_m, vertical, s, lag_i,
                   lo=d.start, hi=d.end, peak=d.peak, height=d.height_m, length=length,
                   confidence=confidence, resolved=resolved, detected_by=detected_by)
 
 
-def _impact_anomaly(h: _Hit, x, resid, sigma, profile: Profile, s: DetectionSettings, odo,
-                    t_road, vertical, lag_i: int, usable) -> Anomaly | None:
+def _impact_anomaly(h: GridImpact, x, resid, sigma, profile: Profile, s: DetectionSettings, odo,
+                    front_offset_m: float, vertical, lag_i: int, usable) -> Anomaly | None:
     """An anomaly from an impact alone.
 
     Its type is the sign of the jolt's first big swing; its height and length
@@ -873,14 +971,14 @@ def _impact_anomaly(h: _Hit, x, resid, sigma, profile: Profile, s: DetectionSett
     dx = profile.spacing_m
     n = x.size
     speed = float(profile.speed_mps[h.index])
-    k = max(1, int(round((s.match_slack_m + s.match_slack_s * speed) / dx)))
+    k = max(1, _slack(speed, dx, s))
     a, b = max(0, h.index - k), min(n, h.index + k + 1)
 
     def excursion(sign: float):
         """The profile's excursion of this sign near the impact, if short enough."""
         p = a + int(np.argmax(sign * resid[a:b]))
-        lo, hi = _walk(sign * resid, p, s.edge_fraction * max(sign * resid[p], 0.0),
-                       int(round(s.max_length_m / dx)))
+        lo, hi = _extent(resid, sign, p, s.edge_fraction * max(sign * resid[p], 0.0),
+                         int(round(s.max_length_m / dx)))
         got = measure(x, lo, hi, sign, dx, s)
         return got if got is not None and (got[2] - got[0] + 1) * dx <= s.impact_max_length_m \
             else None
@@ -910,39 +1008,36 @@ def _impact_anomaly(h: _Hit, x, resid, sigma, profile: Profile, s: DetectionSett
         return None
     conf = _confidence(h.impact.strength - s.impact.threshold, s.confidence_offset,
                        s.impact_confidence_scale)
-    return _build(profile, odo, t_road, vertical, s, lag_i, lo=lo, hi=hi,
+    return _build(profile, odo, front_offset_m, vertical, s, lag_i, lo=lo, hi=hi,
                   peak=(lo + hi) // 2, height=height, length=length, confidence=conf,
                   resolved=resolved, detected_by="impact")
 
 
-def _build(profile: Profile, odo, t_road, vertical, s: DetectionSettings, lag_i: int, *, lo: int,
-           hi: int, peak: int, height: float, length: float, confidence: float, resolved: bool,
-           detected_by: str) -> Anomaly:
+def _build(profile: Profile, odo, front_offset_m: float, vertical, s: DetectionSettings,
+           lag_i: int, *, lo: int, hi: int, peak: int, height: float, length: float,
+           confidence: float, resolved: bool, detected_by: str) -> Anomaly:
     grid = profile.distance_m
     n = grid.size
-    idx = np.arange(n)
     # centre: the middle of the segment (a flat-topped hump's peak may sit anywhere on top)
     c = 0.5 * (lo + hi)
-
-    def at(field_: np.ndarray, i: float) -> float:
-        return float(np.interp(i, idx, field_))
-
-    acc = float(odo.value("accuracy_m", at(t_road, c)))
-    t_lo = at(profile.t, lo) - s.severity_pad_s
-    t_hi = at(profile.t, min(n - 1, hi + lag_i)) + s.severity_pad_s
+    j = _pair(c, n)  # the front wheel's time at the centre, from the grid points around it
+    t_road = odo.time_at_distance(grid[j: j + 2] + front_offset_m)
+    acc = float(odo.value("accuracy_m", float(np.interp(c, (j, j + 1), t_road))))
+    t_lo = _at(profile.t, lo) - s.severity_pad_s
+    t_hi = _at(profile.t, min(n - 1, hi + lag_i)) + s.severity_pad_s
     return Anomaly(
         type="speed_bump" if height > 0 else "pothole",
         height_m=float(height),
         length_m=float(length),
         start_m=float(grid[lo]),
         end_m=float(grid[hi]),
-        centre_m=at(grid, c),
-        lat=at(profile.lat, c), lon=at(profile.lon, c),
-        start_lat=at(profile.lat, lo), start_lon=at(profile.lon, lo),
-        end_lat=at(profile.lat, hi), end_lon=at(profile.lon, hi),
+        centre_m=_at(grid, c),
+        lat=_at(profile.lat, c), lon=_at(profile.lon, c),
+        start_lat=_at(profile.lat, lo), start_lon=_at(profile.lon, lo),
+        end_lat=_at(profile.lat, hi), end_lon=_at(profile.lon, hi),
         speed_mps=float(profile.speed_mps[peak]),
         confidence=float(confidence),
-        t=at(profile.t, c),
+        t=_at(profile.t, c),
         position_accuracy_m=float(acc),
         severity_mps2=_severity(vertical, t_lo, t_hi),
         height_resolved=bool(resolved),

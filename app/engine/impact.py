@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg, ndimage, signal
 
+from app.engine.filters import running_mean, sosfiltfilt
 from app.engine.orientation import VerticalSignal
 from app.engine.robust import robust_sigma, runs
 
@@ -209,10 +210,13 @@ class Impact:
         return self.t_end - self.t_start
 
 
-def _butter(x: np.ndarray, fs: float, band, kind: str, order: int) -> np.ndarray:
+def _butter(x: np.ndarray, fs: float, band, kind: str, order: int, *,
+            out: np.ndarray | None = None) -> np.ndarray:
+    """Butterworth ``kind`` filter of ``order`` at ``band`` (Hz), zero phase (into ``out``,
+    which may be ``x``)."""
     sos = signal.butter(order, band, kind, fs=fs, output="sos")
     pad = min(x.size - 1, 3 * int(np.ceil(fs / np.min(np.atleast_1d(band)))))
-    return signal.sosfiltfilt(sos, x, padlen=max(pad, 0))
+    return sosfiltfilt(sos, x, padlen=max(pad, 0), out=out)
 
 
 def whiten(y: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettings()) -> np.ndarray:
@@ -259,39 +263,58 @@ def whiten(y: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettings()
     return out
 
 
+#: Blocks of the floor whose medians are taken at once.
+_ROWS = 4096
+
+
 def _moving_floor(e: np.ndarray, fs: float, s: ImpactSettings,
                   speed: np.ndarray | None = None) -> np.ndarray:
     """Moving median of the energy over ``floor_window_s`` (from block medians); with the
     speed, of the energy over ``speed ** floor_speed_exponent`` while moving, times
     the same at each sample."""
     step = max(1, int(round(s.floor_step_s * fs)))
-    scale = np.ones(e.size)
+    scale = None
     r = e
     if speed is not None:
-        scale = np.maximum(speed, s.floor_min_speed_mps) ** s.floor_speed_exponent
-        r = np.where(speed >= s.standing_speed_mps, e / scale, np.nan)
+        scale = np.maximum(speed, s.floor_min_speed_mps)
+        scale **= s.floor_speed_exponent
+        r = e / scale
+        r[~(speed >= s.standing_speed_mps)] = np.nan
     nb = e.size // step
     if nb < 3 or not np.isfinite(r).any():
-        return np.full(e.size, float(np.nanmedian(r)) if np.isfinite(r).any()
-                       else float(np.median(e))) * scale
+        return _scaled(np.full(e.size, float(np.nanmedian(r)) if np.isfinite(r).any()
+                               else float(np.median(e))), scale)
     blocks = r[: nb * step].reshape(nb, step)
     good = np.isfinite(blocks).any(axis=1)
     med = np.full(nb, np.nan)
-    med[good] = np.nanmedian(blocks[good], axis=1)
+    for k in range(0, nb, _ROWS):  # the blocks' medians, some at a time (nanmedian copies)
+        rows = slice(k, k + _ROWS)
+        part = med[rows]
+        part[good[rows]] = np.nanmedian(blocks[rows][good[rows]], axis=1)
     centres = (np.arange(nb) + 0.5) * step
     if not good.any():  # moving only in the last partial block: one level for all
-        return np.full(e.size, float(np.nanmedian(r))) * scale
+        return _scaled(np.full(e.size, float(np.nanmedian(r))), scale)
+    del r, blocks
     med = np.interp(centres, centres[good], med[good])
     size = max(3, int(round(s.floor_window_s / s.floor_step_s)) | 1)
     floor = ndimage.median_filter(med, size=size, mode="nearest")
-    return np.interp(np.arange(e.size), centres, floor) * scale
+    return _scaled(np.interp(np.arange(e.size, dtype=float), centres, floor), scale)
 
 
-def band(acc: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettings()) -> np.ndarray:
-    """The vertical acceleration in the impact band (no whitening), zero phase."""
+def _scaled(floor: np.ndarray, scale: np.ndarray | None) -> np.ndarray:
+    """The floor times the speed's scale, in place (none without a speed)."""
+    if scale is not None:
+        floor *= scale
+    return floor
+
+
+def band(acc: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettings(), *,
+         out: np.ndarray | None = None) -> np.ndarray:
+    """The vertical acceleration in the impact band (no whitening), zero phase (into
+    ``out``, which may be ``acc``)."""
     s = settings
     high = min(s.band_high_hz, s.max_band_fraction * fs)
-    return _butter(acc, fs, [s.band_low_hz, high], "bandpass", s.filter_order)
+    return _butter(acc, fs, [s.band_low_hz, high], "bandpass", s.filter_order, out=out)
 
 
 def strength(acc: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettings(),
@@ -319,19 +342,29 @@ def strength(acc: np.ndarray, fs: float, settings: ImpactSettings = ImpactSettin
     acc = np.asarray(acc, dtype=float)
     if acc.size < 4 * s.ar_order or acc.size < 2 * fs / s.band_low_hz:
         return np.zeros(acc.size)
-    y = _butter(acc - np.mean(acc), fs, s.band_low_hz, "highpass", s.filter_order)
+    # each full-length step in place where it can be, its input freed before the next
+    y = acc - np.mean(acc)
+    _butter(y, fs, s.band_low_hz, "highpass", s.filter_order, out=y)
     if unreliable is not None and unreliable.any():
-        y = np.where(unreliable, 0.0, y)
-    z = band(whiten(y, fs, s), fs, s)
+        y[unreliable] = 0.0
+    z = whiten(y, fs, s)
+    del y
+    band(z, fs, s, out=z)
+    np.multiply(z, z, out=z)
     w = max(1, int(round(s.energy_window_s * fs)))
+    e = running_mean(z, w)
+    del z
     # a running mean's sums can dip a rounding error below zero where z is tiny
-    e = np.maximum(ndimage.uniform_filter1d(z * z, w, mode="nearest"), 0.0)
+    np.maximum(e, 0.0, out=e)
     floor = _moving_floor(e, fs, s, speed_mps)
-    d = np.sqrt(e / np.maximum(floor, 1e-12 * (np.max(floor) + 1e-30)))
+    np.maximum(floor, 1e-12 * (np.max(floor) + 1e-30), out=floor)
+    d = np.divide(e, floor, out=e)
+    del floor
+    np.sqrt(d, out=d)
     if unreliable is not None and unreliable.any():
-        d = np.where(unreliable, 0.0, d)
+        d[unreliable] = 0.0
     if speed_mps is not None:
-        d = np.where(speed_mps >= s.standing_speed_mps, d, 0.0)
+        d[~(speed_mps >= s.standing_speed_mps)] = 0.0
     return d
 
 
@@ -396,10 +429,9 @@ def find_impacts(
              else np.broadcast_to(np.asarray(rear_delay_s, dtype=float), (n,)))
     y = band(acc, fs, s)
     swing = [s.swing_band_hz[0], min(s.swing_band_hz[1], s.max_band_fraction * fs)]
-    onset = _butter(acc - np.mean(acc), fs, swing, "bandpass", s.swing_order)
-    owner = np.full(n, -1)  # which run each sample belongs to
-    for k, (i0, i1) in enumerate(merged):
-        owner[i0:i1] = k
+    onset = acc - np.mean(acc)
+    _butter(onset, fs, swing, "bandpass", s.swing_order, out=onset)
+    starts = np.array([i0 for i0, _ in merged])
     used = np.zeros(len(merged), bool)
     half = max(1, int(round(s.energy_window_s * fs)))
     lag = int(round(s.hit_delay_s * fs))
@@ -434,7 +466,7 @@ def find_impacts(
         j1 = i1
         t_rear = float("nan")
         if paired:
-            r = owner[rear]
+            r = _run_of(rear, merged, starts)
             if r > k:
                 used[r] = True
                 j1 = merged[r][1]
@@ -453,6 +485,12 @@ def find_impacts(
             first_sign=_first_sign(onset[min(i0, f): f + half + 1], s.first_swing_share),
         ))
     return tuple(out)
+
+
+def _run_of(i: int, merged: list[list[int]], starts: np.ndarray) -> int:
+    """Which run ``[i0, i1)`` of ``merged`` (in order, apart) holds sample ``i``; -1 for none."""
+    k = int(np.searchsorted(starts, i, side="right")) - 1
+    return k if k >= 0 and i < merged[k][1] else -1
 
 
 def _abs_peak(y: np.ndarray, i: int, half: int) -> int:

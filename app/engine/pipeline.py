@@ -30,7 +30,7 @@ import numpy as np
 
 from app.engine.deecho import EchoEstimate, deecho, estimate_echo
 from app.engine.denoise import denoise, noise_sigma
-from app.engine.detect import DetectionSettings, find_anomalies
+from app.engine.detect import DetectionSettings, find_anomalies, grid_impacts
 from app.engine.integrate import drift_cutoff_hz
 from app.engine.iri import iri_segments, level_iri
 from app.engine.odometry import (
@@ -57,7 +57,7 @@ from app.engine.results import (
     TripResult,
 )
 from app.engine.robust import runs
-from app.engine.smnd import smnd
+from app.engine.smnd import SmndResult, smnd
 from app.engine.vehicle import VehicleSettings, identify_vehicle
 
 
@@ -142,7 +142,8 @@ class RoadProfile:
 
     ``usable`` marks grid points whose samples were all usable: moving, the phone
     at rest in its holder, trusted distance, away from the edges of a part.
-    Outside trusted distance both profiles are NaN.
+    Outside trusted distance both profiles are NaN. ``displacement_m`` is float32:
+    it is kept for the trip's figure only.
     """
 
     smnd_m: np.ndarray
@@ -228,36 +229,47 @@ class _Frame:
 
 def road_profile(frame: _Frame, frequency_hz: float, damping_ratio: float) -> RoadProfile:
     """Step 4: SMND of every part with the given SDOF car, placed on the distance grid."""
-    cfg, odo, grid, t_grid = frame.cfg, frame.odo, frame.grid, frame.t_grid
+    grid = frame.grid
     road = np.full(grid.size, np.nan)
-    disp = np.full(grid.size, np.nan)
+    disp = np.full(grid.size, np.nan, dtype=np.float32)  # for the trip's figure only
     usable = np.zeros(grid.size, bool)
     for v, speed, clean in zip(frame.parts.signals, frame.speeds, frame.cleaned, strict=True):
-        res = smnd(clean, v.fs, frequency_hz, damping_ratio, highpass_hz=frame.highpass_hz)
-        t = v.t
-        s = np.interp(t, odo.t, odo.distance_m)
-        covered = (grid >= s[0]) & (grid <= s[-1])
-        tg = t_grid[covered]
-        road[covered] = np.interp(tg, t, res.road)
-        disp[covered] = np.interp(tg, t, res.displacement)
-        ok = ~v.unreliable & (speed >= STANDING_SPEED_MPS)
-        ok_g = np.interp(tg, t, ok.astype(float)) > cfg.usable_share
-        inner = (tg >= t[0] + cfg.edge_guard_s) & (tg <= t[-1] - cfg.edge_guard_s)
-        usable[covered] = ok_g & inner
-    trusted = odo.trusted_at(t_grid)
-    road[~trusted] = np.nan
-    disp[~trusted] = np.nan
-    return RoadProfile(road, disp, usable & trusted)
+        _place(smnd(clean, v.fs, frequency_hz, damping_ratio, highpass_hz=frame.highpass_hz),
+               v, speed, frame, road, disp, usable)
+    untrusted = ~frame.odo.trusted_at(frame.t_grid)
+    road[untrusted] = np.nan
+    disp[untrusted] = np.nan
+    usable[untrusted] = False
+    return RoadProfile(road, disp, usable)
 
 
-def _echo(road: RoadProfile, cfg: EngineConfig, wheelbase_m: float | None) -> EchoEstimate:
-    masked = np.where(road.usable, road.smnd_m, np.nan)
-    return estimate_echo(masked, cfg.spacing_m, wheelbase_m=wheelbase_m)
+def _place(res: SmndResult, v: VerticalSignal, speed: np.ndarray, frame: _Frame,
+           road: np.ndarray, disp: np.ndarray, usable: np.ndarray) -> None:
+    """One part's SMND put on the grid points its distance covers (``road``, ``disp`` and
+    ``usable`` written there)."""
+    cfg, odo, grid = frame.cfg, frame.odo, frame.grid
+    t = v.t
+    s = np.interp(t, odo.t, odo.distance_m)
+    # the grid increases: the points from s[0] to s[-1] are one slice of it
+    i0, i1 = int(np.searchsorted(grid, s[0], "left")), int(np.searchsorted(grid, s[-1], "right"))
+    del s
+    tg = frame.t_grid[i0:i1]
+    road[i0:i1] = np.interp(tg, t, res.road)
+    disp[i0:i1] = np.interp(tg, t, res.displacement)
+    ok = ~v.unreliable & (speed >= STANDING_SPEED_MPS)
+    ok_g = np.interp(tg, t, ok.astype(float)) > cfg.usable_share
+    ok_g &= (tg >= t[0] + cfg.edge_guard_s) & (tg <= t[-1] - cfg.edge_guard_s)
+    usable[i0:i1] = ok_g
+
+
+def _usable_smnd(road: RoadProfile) -> np.ndarray:
+    """The SMND profile where it is usable, NaN elsewhere: what the echo is found in."""
+    return np.where(road.usable, road.smnd_m, np.nan)
 
 
 def deechoed(road: RoadProfile, cfg: EngineConfig, wheelbase_m: float | None) -> Deechoed:
     """Step 5: the rear axle's echo found and removed, in distance."""
-    echo = _echo(road, cfg, wheelbase_m)
+    echo = estimate_echo(_usable_smnd(road), cfg.spacing_m, wheelbase_m=wheelbase_m)
     found = echo.ratio > 0 and np.isfinite(echo.lag_m)
     elevation = road.smnd_m
     if cfg.deecho and found:
@@ -378,40 +390,47 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
     # the filters' inputs are done with: free them before the detectors' peak of memory
     del frame, probe_wheelbase
     de = deechoed(road, cfg, recording.vehicle.wheelbase_m)
-    echo = de.echo
+    echo, front_offset_m = de.echo, de.front_offset_m
+    lag = echo.lag_m if echo.ratio > 0 and np.isfinite(echo.lag_m) else None
     if vehicle.wheelbase_m is None and echo.ratio > 0 and echo.lag_from_data:
         vehicle = replace(vehicle, wheelbase_m=float(echo.lag_m), wheelbase_source="recording")
+
+    # 6. anomalies: the impacts first, found in time over whole parts before the
+    # profile's positions are built
+    hits = grid_impacts(parts.signals, odo, grid, road.usable, echo_lag_m=lag,
+                        settings=cfg.detection)
     # positions: the profile is the road under the front wheel, ahead of the phone
-    t_road = odo.time_at_distance(grid + de.front_offset_m)
+    t_road = odo.time_at_distance(grid + front_offset_m)
     lat, lon = np.interp(t_road, odo.t, odo.lat), np.interp(t_road, odo.t, odo.lon)
     del t_road  # a grid-long array no longer needed
     profile = Profile(
         distance_m=grid, elevation_m=de.elevation_m, lat=lat, lon=lon,
         t=t_grid, speed_mps=np.interp(t_grid, odo.t, odo.speed_mps),
-        displacement_m=road.displacement_m, smnd_m=road.smnd_m,
+        # for the trip's figure only: stored, never computed with again
+        displacement_m=road.displacement_m, smnd_m=road.smnd_m.astype(np.float32),
     )
-
-    # 6. anomalies
-    anomalies = find_anomalies(
-        profile, road.usable, parts.signals, odo,
-        echo_lag_m=echo.lag_m if echo.ratio > 0 and np.isfinite(echo.lag_m) else None,
-        front_offset_m=de.front_offset_m, settings=cfg.detection,
-    )
+    usable = road.usable
+    del road, de  # the SMND profile in float64 (its float32 copy is the profile's)
+    anomalies = find_anomalies(profile, usable, parts.signals, odo, echo_lag_m=lag,
+                               front_offset_m=front_offset_m, settings=cfg.detection,
+                               hits=hits)
+    n_parts, cuts = len(parts.signals), parts.cuts
+    del parts, hits  # the vertical acceleration of every part
 
     # 7. roughness
-    rough = roughness(profile, road.usable, cfg)
+    rough = roughness(profile, usable, cfg)
 
     diagnostics = Diagnostics(
         stabilization=car.diagram,
         echo_lag_m=float(echo.lag_m),
         echo_ratio=float(echo.ratio),
         echo_source=("recording" if echo.lag_from_data else "prior"),
-        parts=len(parts.signals),
+        parts=n_parts,
         sample_rate_hz=fs,
         smnd_frequency_hz=car.smnd_frequency_hz,
         drift_highpass_hz=highpass,
         warnings=tuple(odo.warnings) + car.warnings,
-        cuts=parts.cuts,
+        cuts=cuts,
         distance_source=odo.source,
         gps_fixes_used=int(odo.fixes_used),
         gps_fixes_rejected=int(odo.fixes_rejected),
@@ -430,7 +449,9 @@ def process_recording(recording: Recording, config: EngineConfig | None = None) 
 
 def _probe_wheelbase(frame: _Frame, frequency_hz: float, damping_ratio: float) -> float | None:
     """The echo's lag (m) in the profile of a probe pass with the given car, if found."""
-    e = _echo(road_profile(frame, frequency_hz, damping_ratio), frame.cfg, None)
+    # the probe's profile is freed once its usable part is taken
+    e = estimate_echo(_usable_smnd(road_profile(frame, frequency_hz, damping_ratio)),
+                      frame.cfg.spacing_m)
     return float(e.lag_m) if e.ratio > 0 and np.isfinite(e.lag_m) else None
 
 
