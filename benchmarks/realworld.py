@@ -3,7 +3,7 @@
 Imported by ``benchmarks/accuracy.py`` (its section "Real phones in real cars"); runs on
 its own too:
 
-    python benchmarks/realworld.py [--trips 40]
+    python benchmarks/realworld.py [--trips 40] [--tuning] [--misses]
 
 The real recording is found at ``$PAVETRACE_REALDATA`` or in a folder
 ``shared/realdata`` next to the clone; it is not part of the repository. The simulated
@@ -29,7 +29,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from app.engine import RecordingError, process_recording  # noqa: E402
 from app.engine.orientation import vertical_acceleration  # noqa: E402
 from app.engine.robust import robust_sigma  # noqa: E402
-from app.simulator.scenario import HELD_OUT_SEEDS, realistic_trip, score  # noqa: E402
+from app.simulator.phone import MOUNT_KINDS  # noqa: E402
+from app.simulator.scenario import (  # noqa: E402
+    HELD_OUT_SEEDS,
+    REALISTIC_KINDS,
+    TUNING_SEEDS,
+    is_target,
+    realistic_trip,
+    score,
+)
 from benchmarks._common import machine, table  # noqa: E402
 
 #: A feature shorter than this is "short and sharp": shorter than a tyre's contact
@@ -88,13 +96,16 @@ class Tally:
     failed: list[str] = field(default_factory=list)
     seconds: float = 0.0
     by_kind: dict[str, list[int]] = field(default_factory=dict)
+    #: One line per target feature missed and per false anomaly (``--misses``).
+    misses: list[str] = field(default_factory=list)
 
 
-def simulated(n: int) -> Tally:
+def simulated(n: int, seeds=HELD_OUT_SEEDS) -> Tally:
     tally = Tally()
-    for seed in list(HELD_OUT_SEEDS)[:n]:
+    for seed in list(seeds)[:n]:
         trip = realistic_trip(seed)
-        kind = ("short_pass", "city", "potholes", "humps")[seed % 4]
+        kind = REALISTIC_KINDS[seed % len(REALISTIC_KINDS)]
+        mount = MOUNT_KINDS[(seed // len(REALISTIC_KINDS)) % len(MOUNT_KINDS)]
         rec = trip.recording
         t0 = time.perf_counter()
         try:
@@ -109,6 +120,12 @@ def simulated(n: int) -> Tally:
         sc = score(trip, result.anomalies)
         tally.score = sc if tally.score is None else tally.score + sc
         tally.engine_false += len(sc.false_positives)
+        where = f"seed {seed} ({kind}, {mount})"
+        tally.misses += [f"missed: {where}: {m.type} {100 * m.true_height_m:.1f} cm x "
+                         f"{m.true_length_m:.2f} m" for m in sc.matches
+                         if m.detected is None and is_target(m)]
+        tally.misses += [f"false: {where}: {a.type} {100 * a.height_m:.1f} cm x {a.length_m:.2f} m "
+                         f"at {a.speed_mps:.1f} m/s ({a.detected_by})" for a in sc.false_positives]
         found = tally.by_kind.setdefault(kind, [0, 0])
         found[0] += sum(m.detected is not None for m in sc.matches)
         found[1] += len(sc.matches)
@@ -195,26 +212,34 @@ def simulated_rows(tally: Tally) -> list[list[object]]:
     return rows
 
 
-def report(n: int) -> str:
+def report(n: int, tuning: bool = False, misses: bool = False) -> str:
     started = time.perf_counter()
     out = ["### A real recording (phyphox, 6 minutes of city driving on a rough road)\n",
            table(["measure", "target", "pavetrace (real)"], real_rows()), ""]
-    tally = simulated(n)
-    out += [f"### Realistic simulated trips, held-out seeds ({tally.trips} trips, "
+    tally = simulated(n, TUNING_SEEDS if tuning else HELD_OUT_SEEDS)
+    split = "tuning seeds (what the engine's settings were set on)" if tuning else "held-out seeds"
+    out += [f"### Realistic simulated trips, {split} ({tally.trips} trips, "
             f"{tally.km:.1f} km: short passes over metal bumps at 20-80 km/h, city drives with "
             "corners and stops, 3 cm potholes at 12 m/s, humps and tables 3.7-8 m; GPS faults; "
             "phones in holders, on the dashboard, the floor and in pockets; 50 and 100 Hz)\n",
             table(["measure", "target", "pavetrace (simulated)"], simulated_rows(tally)),
             f"\n(engine {tally.seconds:.0f} s; section {time.perf_counter() - started:.0f} s)"]
+    if misses:
+        out += ["", "Target features missed and false anomalies:", *tally.misses]
     return "\n".join(out)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trips", type=int, default=40, help="realistic held-out trips")
+    ap.add_argument("--tuning", action="store_true",
+                    help="the tuning seeds instead (0, 1, ...): where settings are set, never "
+                    "a held-out figure")
+    ap.add_argument("--misses", action="store_true",
+                    help="list every target feature missed and every false anomaly")
     args = ap.parse_args()
     print(f"Machine: {machine()}\n")
-    print(report(args.trips))
+    print(report(args.trips, args.tuning, args.misses))
 
 
 if __name__ == "__main__":

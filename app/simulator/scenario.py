@@ -210,7 +210,7 @@ class Score:
 
     def recall(self, min_bump_m: float = 0.05, min_pothole_m: float = 0.03) -> float:
         """Share of the features at least this high (bumps) or deep (potholes) found."""
-        big = [m for m in self.matches if _is_target(m, min_bump_m, min_pothole_m)]
+        big = [m for m in self.matches if is_target(m, min_bump_m, min_pothole_m)]
         return sum(m.detected is not None for m in big) / len(big) if big else float("nan")
 
     def precision(self) -> float:
@@ -222,7 +222,7 @@ class Score:
     def errors(self, min_bump_m: float = 0.05, min_pothole_m: float = 0.03):
         """(height errors, length errors) in m of the found target features."""
         found = [m for m in self.matches
-                 if m.detected is not None and _is_target(m, min_bump_m, min_pothole_m)]
+                 if m.detected is not None and is_target(m, min_bump_m, min_pothole_m)]
         return (np.array([m.height_error_m for m in found]),
                 np.array([m.length_error_m for m in found]))
 
@@ -231,7 +231,9 @@ class Score:
                      self.detections + other.detections)
 
 
-def _is_target(m: Match, min_bump_m: float, min_pothole_m: float) -> bool:
+def is_target(m: Match, min_bump_m: float = 0.05, min_pothole_m: float = 0.03) -> bool:
+    """Whether a true feature counts for the recall: a bump at least ``min_bump_m`` high,
+    a pothole at least ``min_pothole_m`` deep."""
     if m.type == "speed_bump":
         return m.true_height_m >= min_bump_m - 1e-9
     return -m.true_height_m >= min_pothole_m - 1e-9
