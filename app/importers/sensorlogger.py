@@ -64,7 +64,10 @@ change the acceleration along gravity, which is what the engine uses.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from operator import attrgetter
+from typing import NamedTuple
 
+import msgspec
 import numpy as np
 
 from app.engine.recording import VehicleHints
@@ -530,6 +533,12 @@ def read_json_records(records: list, *, vehicle: VehicleHints | None) -> Importe
 # read. Android adds a legacy ``accuracy`` (0 to 3) beside ``name``, which is ignored. A
 # message carries no Metadata, so the platform is told as for an export without one.
 #
+# A message as the app sends it is read by a compiled schema (msgspec: the JSON straight into
+# typed readings, types checked as it is parsed) and its readings become arrays, a few numpy
+# calls per sensor (:func:`read_push_message`); anything else (a string where a number
+# belongs, a value missing, a time as a float) is read again reading by reading
+# (:func:`push_readings`), which says what is wrong where.
+#
 # A session's messages are written as the export the app would have written
 # (:func:`push_export_zip`) and read by :func:`read_members`, so a pushed trip goes through
 # the very same names, units, frames and choices of source as an uploaded export.
@@ -549,12 +558,26 @@ PUSH_SENSORS: dict[str, tuple[str, tuple[str, ...]]] = {
     "gyroscopeuncalibrated": ("GyroscopeUncalibrated", _AXIS_FIELDS),
     "location": ("Location", _LOCATION_FIELDS),
 }
+#: The sensors whose missing or non-finite values are "not known" rather than wrong.
+_OPTIONAL_SENSORS = ("location",)
 #: The motion sensors whose readings count as a trip's samples (the largest of them).
 _SAMPLE_SENSORS = ("accelerometer", "totalacceleration", "accelerometeruncalibrated")
 #: Epoch nanoseconds outside this are not times (before 1973, or past int64).
 _MIN_TIME_NS, _MAX_TIME_NS = 10**17, 2**63 - 1
 
-PushColumns = dict[str, dict[str, list]]
+
+class PushColumn(NamedTuple):
+    """One sensor's readings of a push message, in the app's order."""
+
+    #: UTC epoch nanoseconds, int64, as the app gave them.
+    time: np.ndarray
+    #: float64, one row a reading, one column a field of :data:`PUSH_SENSORS` (in its order);
+    #: NaN where a location's value is not known.
+    values: np.ndarray
+
+
+#: A message's readings that pavetrace uses, by sensor (the lower-case name).
+PushColumns = dict[str, PushColumn]
 
 
 def _number(value, *, where: str, sensor: str, name: str, optional: bool) -> float:
@@ -578,71 +601,100 @@ def _number(value, *, where: str, sensor: str, name: str, optional: bool) -> flo
     return out
 
 
-class _NotPlain(Exception):
-    """A payload the fast path does not take as it is: the checked path reads it."""
+# The compiled schema of a message as the app sends it. Every field a pushed sensor of
+# PUSH_SENSORS has, as a number or null, under ``values`` or beside ``name``; fields of
+# other sensors are skipped by the parser (unless they reuse these names with other types:
+# the message is then read by the checked path, which skips them). gc=False: these objects
+# hold no references that could make a cycle, so the collector never scans them.
 
 
-def _plain_readings(payload: list) -> PushColumns:
-    """The fast path of :func:`push_readings`: a payload of numbers as the app sends them
-    (times integers, every field there and finite), read without a check per value; anything
-    else raises :class:`_NotPlain`."""
+#: Every field of the sensors of PUSH_SENSORS, a number or null.
+_Fields = msgspec.defstruct(
+    "_Fields", [(f, float | None, None)
+                for f in dict.fromkeys(f for _stem, fs in PUSH_SENSORS.values() for f in fs)],
+    gc=False, kw_only=True)
+
+
+class _Reading(_Fields, gc=False, kw_only=True):
+    name: str
+    time: int
+    #: absent: the fields are beside ``name`` (null is not the app's: the checked path says so)
+    values: _Fields | msgspec.UnsetType = msgspec.UNSET
+
+
+class _Message(msgspec.Struct, gc=False):
+    messageId: int
+    sessionId: str | int
+    payload: list[_Reading]
+    deviceId: str | int | None = None
+
+
+_DECODER = msgspec.json.Decoder(_Message)
+_FIELD_GETTERS = {key: attrgetter(*fields) for key, (_stem, fields) in PUSH_SENSORS.items()}
+_TIME = attrgetter("time")
+
+
+@dataclass(frozen=True)
+class PlainPush:
+    """A push message read by :func:`read_push_message`: its ids as the app gave them (not
+    yet checked) and its readings."""
+
+    message_id: int
+    session_id: str | int
+    device_id: str | int | None
+    columns: PushColumns
+    samples: int
+
+
+def read_push_message(data: bytes) -> PlainPush | None:
+    """A push message's body as the app sends it (every used value a finite number, the
+    location's possibly null, times whole nanoseconds), read by the compiled schema with a few
+    numpy calls per sensor; None for anything else, which :func:`push_readings` reads (and
+    says what is wrong with)."""
+    try:
+        message = _DECODER.decode(data)
+    except (msgspec.DecodeError, UnicodeDecodeError, RecursionError):
+        return None
+    by_name: dict[str, list[_Reading]] = {}
+    for reading in message.payload:
+        readings = by_name.get(reading.name)
+        if readings is None:
+            by_name[reading.name] = [reading]
+        else:
+            readings.append(reading)
     columns: PushColumns = {}
     try:
-        for reading in payload:
-            key = reading["name"].lower()
-            sensor = PUSH_SENSORS.get(key)
-            if sensor is None:
+        for name, readings in by_name.items():
+            key = name.lower()
+            if key not in PUSH_SENSORS:
                 continue
-            time_ns = reading["time"]
-            if type(time_ns) is not int:
-                raise _NotPlain
-            values = reading.get("values", reading)
-            column = columns.get(key)
-            if column is None:
-                column = columns[key] = {"time": [], **{f: [] for f in sensor[1]}}
-            column["time"].append(time_ns)
-            for f in sensor[1]:
-                column[f].append(values[f])
-        for column in columns.values():
-            times = np.asarray(column["time"], dtype=np.int64)
-            if times.min() < _MIN_TIME_NS:
-                raise _NotPlain
-            for f, v in column.items():
-                if f != "time":
-                    array = np.asarray(v)
-                    if (array.ndim != 1 or array.dtype.kind not in "fi"
-                            or not np.isfinite(array).all()):
-                        raise _NotPlain
-    except (_NotPlain, TypeError, KeyError, AttributeError, ValueError, OverflowError):
-        raise _NotPlain from None
-    return columns
+            if key in columns:  # two spellings of one sensor: the checked path keeps order
+                return None
+            time = np.fromiter(map(_TIME, readings), np.int64, len(readings))
+            if time.min() < _MIN_TIME_NS:
+                return None
+            fields = [r if r.values is msgspec.UNSET else r.values for r in readings]
+            values = np.array(list(map(_FIELD_GETTERS[key], fields)), dtype=np.float64)
+            finite = np.isfinite(values)
+            if key in _OPTIONAL_SENSORS:
+                values[~finite] = np.nan
+            elif not finite.all():
+                return None
+            columns[key] = PushColumn(time, values)
+    except OverflowError:  # a time past int64
+        return None
+    return PlainPush(message_id=message.messageId, session_id=message.sessionId,
+                     device_id=message.deviceId, columns=columns, samples=_samples(columns))
 
 
 def push_readings(payload) -> tuple[PushColumns, int]:
-    """The readings of one push message's ``payload`` that pavetrace uses, as columns by
-    sensor (``{"accelerometer": {"time": [ns...], "x": [...], ...}}``, times as the app
-    gave them, in its order), and the message's samples (its most numerous motion sensor).
-    Readings of other sensors are left out. Raises :class:`UploadError` (422) naming the
-    reading that is wrong."""
-    if isinstance(payload, list):
-        try:
-            columns = _plain_readings(payload)
-        except _NotPlain:
-            pass
-        else:
-            return columns, _samples(columns)
-    return _checked_readings(payload)
-
-
-def _samples(columns: PushColumns) -> int:
-    return max((len(columns[k]["time"]) for k in _SAMPLE_SENSORS if k in columns), default=0)
-
-
-def _checked_readings(payload) -> tuple[PushColumns, int]:
-    """:func:`push_readings` reading by reading, with a sentence for the first wrong one."""
+    """The readings of one push message's ``payload`` (decoded JSON) that pavetrace uses, as
+    columns by sensor (times as the app gave them, in its order), and the message's samples
+    (its most numerous motion sensor), reading by reading. Readings of other sensors are
+    left out. Raises :class:`UploadError` (422) naming the reading that is wrong."""
     if not isinstance(payload, list):
         raise UploadError("payload is not a list of readings.", field="payload")
-    columns: PushColumns = {}
+    rows: dict[str, tuple[list[int], list[list[float]]]] = {}
     for i, reading in enumerate(payload):
         where = f"payload[{i}]"
         if not isinstance(reading, dict):
@@ -668,24 +720,29 @@ def _checked_readings(payload) -> tuple[PushColumns, int]:
             raise UploadError(f"{where} ({name}) has values that are not an object.",
                               field=f"{where}.values")
         key = name.lower()
-        column = columns.get(key)
-        if column is None:
-            column = columns[key] = {"time": [], **{f: [] for f in sensor[1]}}
-        optional = key == "location"
+        optional = key in _OPTIONAL_SENSORS
         # a location's latitude and longitude may be missing: the fix is then left out
-        fields = [(f, _number(values.get(f), where=where, sensor=name, name=f,
-                              optional=optional)) for f in sensor[1]]
-        column["time"].append(time_ns)
-        for f, v in fields:
-            column[f].append(v)
+        row = [_number(values.get(f), where=where, sensor=name, name=f, optional=optional)
+               for f in sensor[1]]
+        times, values_rows = rows.setdefault(key, ([], []))
+        times.append(time_ns)
+        values_rows.append(row)
+    columns = {key: PushColumn(np.array(times, dtype=np.int64),
+                               np.array(values_rows, dtype=np.float64))
+               for key, (times, values_rows) in rows.items()}
     return columns, _samples(columns)
+
+
+def _samples(columns: PushColumns) -> int:
+    return max((len(columns[k].time) for k in _SAMPLE_SENSORS if k in columns), default=0)
 
 
 def push_span(columns: PushColumns) -> tuple[int, int] | None:
     """The earliest and latest time (ns) of a message's readings, None when it has none."""
-    times = [t for column in columns.values() for t in (min(column["time"]),
-                                                        max(column["time"]))]
-    return (min(times), max(times)) if times else None
+    times = [(int(c.time.min()), int(c.time.max())) for c in columns.values() if len(c.time)]
+    if not times:
+        return None
+    return min(t[0] for t in times), max(t[1] for t in times)
 
 
 def _cell(value: float) -> str:
@@ -704,16 +761,15 @@ def push_export_zip(parts: list[PushColumns]) -> bytes:
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
         for key, (stem, fields) in PUSH_SENSORS.items():
-            found = [p[key] for p in parts if key in p and p[key]["time"]]
+            found = [p[key] for p in parts if key in p and len(p[key].time)]
             if not found:
                 continue
-            times = np.concatenate([np.asarray(c["time"], dtype=np.int64) for c in found])
+            times = np.concatenate([c.time for c in found])
+            values = np.concatenate([c.values.reshape(-1, len(fields)) for c in found])
             order = np.argsort(times, kind="stable")
-            cols = [times[order].tolist()] + [
-                np.concatenate([np.asarray(c[f], dtype=float) for c in found])[order].tolist()
-                for f in fields]
             lines = ["time," + ",".join(fields)]
-            lines += [",".join([str(row[0]), *map(_cell, row[1:])])
-                      for row in zip(*cols, strict=True)]
+            lines += [",".join([str(t), *map(_cell, row)])
+                      for t, row in zip(times[order].tolist(), values[order].tolist(),
+                                        strict=True)]
             zf.writestr(f"{stem}.csv", "\n".join(lines) + "\n")
     return buf.getvalue()

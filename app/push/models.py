@@ -86,7 +86,7 @@ class PushSession(Base):
 
 class PushMessage(Base):
     """One message as stored before its 200: the readings pavetrace uses, by sensor, as
-    compressed JSON columns (``app.push.service.message_blob``). Keyed by device, session
+    arrays of numbers (``app.push.service.message_blob``). Keyed by device, session
     and ``messageId``: a message that comes twice is stored once. Dropped when its
     session's trip is stored."""
 

@@ -9,8 +9,8 @@
   and ``messageId``: the app sends each at most once (PUSHING.md: quality of service 0), so
   some are lost, some come late, some twice; a repeat is answered 200 and stored once, a late
   one takes its place by the time of its readings when the session is assembled. What is
-  stored are the readings pavetrace uses (``app.importers.sensorlogger.push_readings``), as
-  compressed JSON columns.
+  stored are the readings pavetrace uses (``app.importers.sensorlogger.read_push_message``),
+  as arrays of numbers (:func:`message_blob`).
 - **A session's first message makes its trip**, ``recording``, listed by ``GET /v1/trips``,
   with its duration and samples so far. A session longer than the longest recording the
   engine accepts (``MAX_DURATION_S``) is closed and goes on as the next part, a trip of its
@@ -30,10 +30,12 @@ from __future__ import annotations
 import gzip
 import hashlib
 import logging
+import struct
 import zlib
 from dataclasses import dataclass
 from datetime import timedelta
 
+import numpy as np
 import orjson
 from sqlalchemy import Connection, Engine
 from sqlalchemy.exc import IntegrityError
@@ -46,7 +48,15 @@ from app.devices.models import Device
 from app.devices.service import hash_token, new_token
 from app.engine.recording import MAX_DURATION_S
 from app.importers import UploadError
-from app.importers.sensorlogger import PushColumns, push_export_zip, push_readings, push_span
+from app.importers.sensorlogger import (
+    PUSH_SENSORS,
+    PushColumn,
+    PushColumns,
+    push_export_zip,
+    push_readings,
+    push_span,
+    read_push_message,
+)
 from app.push import repository
 from app.push.models import PushMessage, PushSecret, PushSession, SessionStatus
 from app.push.schemas import PushAccepted
@@ -103,8 +113,7 @@ class Incoming:
     last_ns: int
 
 
-def _text_id(body: dict, name: str, *, required: bool) -> str | None:
-    value = body.get(name)
+def _text_id(value, name: str, *, required: bool) -> str | None:
     if value is None and not required:
         return None
     if isinstance(value, int) and not isinstance(value, bool):
@@ -119,44 +128,95 @@ def _text_id(body: dict, name: str, *, required: bool) -> str | None:
     return value
 
 
-def read_message(data: bytes) -> Incoming:
-    """A push message's body, checked (422 with a sentence for what is wrong)."""
-    try:
-        body = orjson.loads(data)
-    except orjson.JSONDecodeError as exc:
-        raise InvalidInput(f"The body is not valid JSON: {exc}.", field="body") from None
-    if not isinstance(body, dict):
-        raise InvalidInput("The body is not a JSON object; Sensor Logger pushes "
-                           '{"messageId", "sessionId", "deviceId", "payload"}.', field="body")
-    message_id = body.get("messageId")
-    if not isinstance(message_id, int) or isinstance(message_id, bool) \
-            or not 0 <= message_id < 2**62:
+def _message_id(value) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value < 2**62:
         raise InvalidInput("messageId is missing or not a whole number of 0 or more.",
                            field="messageId")
-    session_key = _text_id(body, "sessionId", required=True)
-    app_device = _text_id(body, "deviceId", required=False)
-    if "payload" not in body:
-        raise InvalidInput("payload is missing; it holds the message's readings.",
-                           field="payload")
-    try:
-        columns, samples = push_readings(body["payload"])
-    except UploadError as exc:
-        raise InvalidInput(exc.message, field=exc.field) from None
+    return value
+
+
+def read_message(data: bytes) -> Incoming:
+    """A push message's body, checked (422 with a sentence for what is wrong): as the app
+    sends it, by the compiled schema (``app.importers.sensorlogger.read_push_message``);
+    anything else value by value, which says what is wrong where."""
+    plain = read_push_message(data)
+    if plain is not None:
+        message_id = _message_id(plain.message_id)
+        session_key = _text_id(plain.session_id, "sessionId", required=True)
+        app_device = _text_id(plain.device_id, "deviceId", required=False)
+        columns, samples = plain.columns, plain.samples
+    else:
+        try:
+            body = orjson.loads(data)
+        except orjson.JSONDecodeError as exc:
+            raise InvalidInput(f"The body is not valid JSON: {exc}.", field="body") from None
+        if not isinstance(body, dict):
+            raise InvalidInput("The body is not a JSON object; Sensor Logger pushes "
+                               '{"messageId", "sessionId", "deviceId", "payload"}.',
+                               field="body")
+        message_id = _message_id(body.get("messageId"))
+        session_key = _text_id(body.get("sessionId"), "sessionId", required=True)
+        app_device = _text_id(body.get("deviceId"), "deviceId", required=False)
+        if "payload" not in body:
+            raise InvalidInput("payload is missing; it holds the message's readings.",
+                               field="payload")
+        try:
+            columns, samples = push_readings(body["payload"])
+        except UploadError as exc:
+            raise InvalidInput(exc.message, field=exc.field) from None
     span = push_span(columns)
     first_ns, last_ns = span if span is not None else (0, 0)
     return Incoming(message_id=message_id, session_key=session_key, app_device_id=app_device,
-                    columns=columns, readings=sum(len(c["time"]) for c in columns.values()),
+                    columns=columns, readings=sum(len(c.time) for c in columns.values()),
                     samples=samples, first_ns=first_ns, last_ns=last_ns)
 
 
+#: The start of a message's readings as stored (:func:`message_blob`); what was stored
+#: before it (zlib-compressed JSON columns) is still read.
+BLOB_MAGIC = b"PTPUSH1\n"
+_BLOB_SENSORS = tuple(PUSH_SENSORS)
+#: Per sensor: its index in PUSH_SENSORS and its count of readings (little-endian).
+_BLOB_HEAD = struct.Struct("<BI")
+
+
 def message_blob(columns: PushColumns) -> bytes:
-    """The readings as stored: JSON columns (times as integers, missing values null),
-    zlib level 1."""
-    return zlib.compress(orjson.dumps(columns), 1)
+    """The readings as stored: per sensor its readings' count, then their times (int64) and
+    values (float64, a row a reading), little-endian, as numpy holds them: numbers exactly as
+    pushed, no per-value work (about 13 kB for a second at 100 Hz of four motion sensors)."""
+    parts = [BLOB_MAGIC]
+    for key, column in columns.items():
+        parts.append(_BLOB_HEAD.pack(_BLOB_SENSORS.index(key), len(column.time)))
+        parts.append(column.time.astype("<i8", copy=False).tobytes())
+        parts.append(column.values.astype("<f8", copy=False).tobytes())
+    return b"".join(parts)
 
 
 def read_blob(data: bytes) -> PushColumns:
-    return orjson.loads(zlib.decompress(data))
+    """The readings of :func:`message_blob` (ValueError when they are not)."""
+    if not data.startswith(BLOB_MAGIC):
+        return _read_json_blob(data)
+    view, at, columns = memoryview(data), len(BLOB_MAGIC), {}
+    while at < len(data):
+        index, n = _BLOB_HEAD.unpack_from(view, at)
+        at += _BLOB_HEAD.size
+        key = _BLOB_SENSORS[index]
+        width = len(PUSH_SENSORS[key][1])
+        time = np.frombuffer(view, "<i8", n, at)
+        at += 8 * n
+        values = np.frombuffer(view, "<f8", n * width, at).reshape(n, width)
+        at += 8 * n * width
+        columns[key] = PushColumn(time, values)
+    return columns
+
+
+def _read_json_blob(data: bytes) -> PushColumns:
+    """Readings stored as zlib-compressed JSON columns by the version before (messages that
+    were waiting for their session's close when the service was upgraded)."""
+    stored = orjson.loads(zlib.decompress(data))
+    return {key: PushColumn(np.asarray(column["time"], dtype=np.int64), np.array(
+        [[np.nan if v is None else v for v in column[f]] for f in PUSH_SENSORS[key][1]],
+        dtype=np.float64).T)
+        for key, column in stored.items()}
 
 
 def _new_part(session: Session, device: Device, msg: Incoming, part: int, now) -> PushSession:
@@ -379,7 +439,8 @@ def close_session(*, session: Session, push_session_id: str, settings: Settings)
         return None
     try:
         export = push_export_zip([read_blob(m.data) for m in messages])
-    except (ValueError, TypeError, KeyError, zlib.error, orjson.JSONDecodeError) as exc:
+    except (ValueError, TypeError, KeyError, IndexError, struct.error, zlib.error,
+            orjson.JSONDecodeError) as exc:
         # stored messages that cannot be put together (none should be: each was checked as
         # it came); retrying at every sweep would hold this session, and the ones behind it,
         # open for ever: the trip fails with a sentence and the session closes
