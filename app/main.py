@@ -27,7 +27,7 @@ from app.core.runtime import Runtime
 from app.devices.endpoints import router as devices_router
 from app.importers.native import NativeTrip
 from app.ogc import endpoints as ogc
-from app.push.endpoints import hide_push_secrets
+from app.push.endpoints import hide_push_secrets, install_push_lane
 from app.push.endpoints import router as push_router
 from app.roughness.endpoints import router as roughness_router
 from app.run import job_runners, migrate
@@ -134,6 +134,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(roughness_router)
     install_map(app)
     app.include_router(push_router)
+    install_push_lane(app)  # before every route: the messages phones push every second
     app.include_router(ogc.router)
     app.include_router(tiles_router)
     install_docs(app)

@@ -163,25 +163,34 @@ def main() -> None:
 
         profiler = cProfile.Profile() if args.cprofile else None
         if profiler:
+            from concurrent.futures import Executor, Future
+
             import app.push.endpoints as push_endpoints
 
-            async def inline(f, *a):
-                return f(*a)
+            class Inline(Executor):
+                def submit(self, fn, /, *a, **kw):
+                    future = Future()
+                    try:
+                        future.set_result(fn(*a, **kw))
+                    except BaseException as exc:
+                        future.set_exception(exc)
+                    return future
 
-            push_endpoints.run_in_threadpool = inline
-        t0 = time.perf_counter()
+            push_endpoints._push_threads = lambda runtime: Inline()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         if profiler:
             profiler.enable()
         n = asyncio.run(push_all())
         if profiler:
             profiler.disable()
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
         push_service.orjson = orjson
         engine.dialect.do_commit = original_commit
 
     backend = "PostgreSQL" if args.postgres else "SQLite"
     print(f"{n} messages ({args.phones} phones x {len(templates)}), {backend}, in-process: "
-          f"{1000 * wall / n:.2f} ms a message ({n / wall:.0f} a second, one thread)\n")
+          f"{1000 * wall / n:.2f} ms a message ({n / wall:.0f} a second, one thread), "
+          f"{1000 * cpu / n:.2f} ms of CPU (what other work on the machine does not inflate)\n")
     print("| part | ms a message | calls a message |")
     print("|---|---|---|")
     accounted = 0.0

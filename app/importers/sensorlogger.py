@@ -631,6 +631,8 @@ class _Message(msgspec.Struct, gc=False):
 
 _DECODER = msgspec.json.Decoder(_Message)
 _FIELD_GETTERS = {key: attrgetter(*fields) for key, (_stem, fields) in PUSH_SENSORS.items()}
+_FIELD_GETTER = {key: [attrgetter(f) for f in fields]
+                 for key, (_stem, fields) in PUSH_SENSORS.items()}
 _TIME = attrgetter("time")
 
 
@@ -674,14 +676,17 @@ def read_push_message(data: bytes) -> PlainPush | None:
             if time.min() < _MIN_TIME_NS:
                 return None
             fields = [r if r.values is msgspec.UNSET else r.values for r in readings]
-            values = np.array(list(map(_FIELD_GETTERS[key], fields)), dtype=np.float64)
-            finite = np.isfinite(values)
-            if key in _OPTIONAL_SENSORS:
-                values[~finite] = np.nan
-            elif not finite.all():
-                return None
+            if key in _OPTIONAL_SENSORS:  # null where not known: NaN
+                values = np.array(list(map(_FIELD_GETTERS[key], fields)), dtype=np.float64)
+                values[~np.isfinite(values)] = np.nan
+            else:  # a field at a time (a null raises TypeError)
+                values = np.empty((len(fields), len(PUSH_SENSORS[key][1])))
+                for j, getter in enumerate(_FIELD_GETTER[key]):
+                    values[:, j] = np.fromiter(map(getter, fields), np.float64, len(fields))
+                if not np.isfinite(values).all():
+                    return None
             columns[key] = PushColumn(time, values)
-    except OverflowError:  # a time past int64
+    except (OverflowError, TypeError):  # a time past int64, a value missing
         return None
     return PlainPush(message_id=message.messageId, session_id=message.sessionId,
                      device_id=message.deviceId, columns=columns, samples=_samples(columns))

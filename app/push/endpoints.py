@@ -9,13 +9,12 @@ import asyncio
 import logging
 import re
 import weakref
+from concurrent.futures import ThreadPoolExecutor
 from typing import Annotated
 
-import anyio
-import anyio.to_thread
 import orjson
 from fastapi import APIRouter, Path, Request, Response
-from starlette.requests import ClientDisconnect
+from starlette.routing import Route
 
 from app.core.deps import RuntimeDep, SessionDep, SettingsDep
 from app.core.errors import (
@@ -95,19 +94,20 @@ def revoke_push_url(session: SessionDep, device: CurrentDevice) -> Response:
 #: threads, which used 3.1, 3.6 and 3.9 ms of CPU a message. On PostgreSQL a thread also
 #: waits on the network for each statement, which others use.
 PUSH_THREADS = {"sqlite": 1, "postgresql": 4}
-_limiters: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_executors: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _push_threads(runtime) -> anyio.CapacityLimiter:
-    """The limiter of this event loop's push threads (one per loop: a test client runs its
-    own)."""
-    loop = asyncio.get_running_loop()
-    limiter = _limiters.get(loop)
-    if limiter is None:
-        threads = runtime.settings.push_threads or PUSH_THREADS.get(
-            runtime.engine.dialect.name, 1)
-        limiter = _limiters[loop] = anyio.CapacityLimiter(threads)
-    return limiter
+def _push_threads(runtime) -> ThreadPoolExecutor:
+    """The push threads of this runtime's database (a pool of their own: a hand-off to it
+    costs a fraction of one through anyio, as the sync routes' shared pool takes)."""
+    engine = runtime.engine
+    executor = _executors.get(engine)
+    if executor is None:
+        threads = runtime.settings.push_threads or PUSH_THREADS.get(engine.dialect.name, 1)
+        executor = _executors[engine] = ThreadPoolExecutor(
+            threads, thread_name_prefix="pavetrace-push")
+        weakref.finalize(engine, executor.shutdown, wait=False)
+    return executor
 
 
 Secret = Annotated[str, Path(min_length=1, max_length=200,
@@ -124,6 +124,58 @@ def _receive(runtime, secret: str, body: bytes, content_encoding: str | None) ->
     accepted = service.push(engine=runtime.engine, session_factory=runtime.session_factory,
                             secret=secret, data=data)
     return orjson.dumps(accepted.model_dump())
+
+
+def _too_large(limit: int) -> PayloadTooLarge:
+    return PayloadTooLarge(f"The message is larger than the limit of {limit} bytes "
+                           "(PAVETRACE_PUSH_MAX_MESSAGE_BYTES).")
+
+
+async def _answer(runtime, secret: str, headers: dict[bytes, bytes], receive) -> bytes:
+    """The body read (413 over the limit, by its Content-Length or as it streams in), then
+    stored in a push thread; the answer's JSON."""
+    limit = runtime.settings.push_max_message_bytes
+    declared = headers.get(b"content-length", b"")
+    if declared.isdigit() and int(declared) > limit:
+        raise _too_large(limit)
+    body = bytearray()
+    while True:
+        message = await receive()
+        if message["type"] == "http.disconnect":  # nobody reads the answer; nothing stored
+            raise InvalidInput("The message ended before its body did (the phone went away); "
+                               "nothing was stored.", field="body")
+        body += message.get("body", b"")
+        if len(body) > limit:
+            raise _too_large(limit)
+        if not message.get("more_body", False):
+            break
+    encoding = headers.get(b"content-encoding")
+    return await asyncio.get_running_loop().run_in_executor(
+        _push_threads(runtime), _receive, runtime, secret, bytes(body),
+        None if encoding is None else encoding.decode("latin-1"))
+
+
+class PushLane:
+    """``POST /v1/push/sensorlogger/{secret}`` as a plain ASGI app, the route's lane: the
+    same answers as :func:`push_message`, without what FastAPI does for every route (the
+    match among all routes, the dependencies, the request object and the response model),
+    which was a third of a message's time in the API. Errors are raised to the app's
+    handlers, as the route's are."""
+
+    async def __call__(self, scope, receive, send) -> None:
+        answer = await _answer(scope["app"].state.runtime, scope["path_params"]["secret"],
+                               dict(scope["headers"]), receive)
+        await send({"type": "http.response.start", "status": 200, "headers": [
+            (b"content-type", b"application/json"),
+            (b"content-length", str(len(answer)).encode())]})
+        await send({"type": "http.response.body", "body": answer})
+
+
+def install_push_lane(app) -> None:
+    """Put :class:`PushLane` before every route of the app (the documented route stays, and
+    answers an app that includes only this router)."""
+    app.router.routes.insert(0, Route(service.PUSH_PATH + "{secret}", PushLane(),
+                                      methods=["POST"], include_in_schema=False))
 
 
 @router.post(
@@ -144,24 +196,6 @@ async def push_message(request: Request, runtime: RuntimeDep, secret: Secret) ->
     """One message of Sensor Logger's HTTP Push: stored before the 200 (a repeat of a stored
     messageId is answered 200 and kept once). A session's first message makes its trip,
     recording; once no message came for PAVETRACE_PUSH_QUIET_S the trip is queued."""
-    settings = runtime.settings
-    limit = settings.push_max_message_bytes
-    declared = request.headers.get("content-length", "")
-    if declared.isdigit() and int(declared) > limit:
-        raise PayloadTooLarge(f"The message is larger than the limit of {limit} bytes "
-                              "(PAVETRACE_PUSH_MAX_MESSAGE_BYTES).")
-    body = bytearray()
-    try:
-        async for chunk in request.stream():
-            body += chunk
-            if len(body) > limit:
-                raise PayloadTooLarge(f"The message is larger than the limit of {limit} "
-                                      "bytes (PAVETRACE_PUSH_MAX_MESSAGE_BYTES).")
-    except ClientDisconnect:  # nobody reads the answer; nothing was stored
-        raise InvalidInput("The message ended before its body did (the phone went away); "
-                           "nothing was stored.", field="body") from None
-    answer = await anyio.to_thread.run_sync(
-        _receive, runtime, secret, bytes(body), request.headers.get("content-encoding"),
-        limiter=_push_threads(runtime))
+    answer = await _answer(runtime, secret, dict(request.scope["headers"]), request.receive)
     # already the answer's JSON (PushAccepted's): not validated and serialized again
     return Response(answer, media_type="application/json")

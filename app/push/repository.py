@@ -5,16 +5,17 @@ from __future__ import annotations
 from datetime import datetime
 from typing import NamedTuple
 
-from sqlalchemy import Connection, and_, bindparam, case, delete, func, or_, select, update
+from sqlalchemy import Connection, Engine, and_, bindparam, case, delete, func, or_, select, update
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session, aliased
 
 from app.core.db import utcnow
 from app.devices.models import Device
 from app.push.models import PushMessage, PushSecret, PushSession, SessionStatus
+from app.trips import repository as trips_repository
 
-# -- a message's fast path: statements built once, run on the session's connection (Core, no
-# ORM objects); the slow path below handles what it does not (a new part, a late message)
+# -- a message's fast path: statements built once, run on a DBAPI cursor (:class:`FastLane`);
+# the slow path below handles what it does not (a new part, a late message), in a session
 
 _secrets, _devices = PushSecret.__table__, Device.__table__
 _sessions, _messages = PushSession.__table__, PushMessage.__table__
@@ -58,30 +59,17 @@ class Placement(NamedTuple):
     earlier_max_message_id: int | None
 
 
-def placement(conn: Connection, secret_hash: str, session_key: str) -> Placement | None:
-    """The device whose live secret has this hash (None: no such secret, or the device is
-    revoked) and the latest part of its session ``session_key`` (one query)."""
-    row = conn.execute(_LOOKUP, {"hash": secret_hash, "key": session_key}).first()
-    return None if row is None else Placement(*row)
-
-
 #: RETURNING tells whether the row went in (rowcount is not reliable for every driver here).
 _INSERT_MESSAGE = {
-    "sqlite": sqlite.insert(_messages).on_conflict_do_nothing()
+    "sqlite": sqlite.insert(_messages).values(
+        {c: bindparam(c) for c in _messages.c.keys()}).on_conflict_do_nothing()
     .returning(_messages.c.message_id),
     # received by the database's clock (as :func:`now` says)
-    "postgresql": postgresql.insert(_messages).values(received_at=func.clock_timestamp())
+    "postgresql": postgresql.insert(_messages).values(
+        {c: bindparam(c) for c in _messages.c.keys() if c != "received_at"}
+        | {"received_at": func.clock_timestamp()})
     .on_conflict_do_nothing().returning(_messages.c.message_id),
 }
-
-
-def insert_message(conn: Connection, values: dict) -> bool:
-    """Store a message unless its key (device, session, messageId) is stored already;
-    True when it was stored (one INSERT ... ON CONFLICT DO NOTHING, no exception). On
-    PostgreSQL ``received_at`` is the database's clock, whatever ``values`` says."""
-    if conn.dialect.name == "postgresql":
-        values = {k: v for k, v in values.items() if k != "received_at"}
-    return conn.execute(_INSERT_MESSAGE[conn.dialect.name], values).first() is not None
 
 
 def _extend_statement(dialect: str):
@@ -100,16 +88,130 @@ def _extend_statement(dialect: str):
             .returning(s.first_time_ns, s.last_time_ns, s.samples))
 
 
-_EXTEND = {name: _extend_statement(name) for name in ("sqlite", "postgresql")}
+_EXISTS = (select(_messages.c.push_session_id)
+           .where(_messages.c.device_id == bindparam("device_id"),
+                  _messages.c.session_key == bindparam("session_key"),
+                  _messages.c.message_id == bindparam("message_id")))
+_REPEAT = (update(_sessions).where(_sessions.c.id == bindparam("part_id"))
+           .values(repeats=_sessions.c.repeats + 1))
 
 
-def extend_part(conn: Connection, part_id: str, *, now, first_ns: int, last_ns: int,
-                message_id: int, samples: int) -> tuple[int, int, int] | None:
-    """:func:`extend` on the fast path (a statement built once)."""
-    row = conn.execute(_EXTEND[conn.dialect.name], {
-        "part_id": part_id, "now": now, "add_samples": samples, "first_ns": first_ns,
-        "last_ns": last_ns, "message_id": message_id}).first()
-    return None if row is None else (int(row[0]), int(row[1]), int(row[2]))
+class _Prepared(NamedTuple):
+    """A statement compiled once for a dialect, to run on a DBAPI cursor: its SQL, the
+    order of its parameters (None: by name), the values compiled into it and the
+    conversions of its parameters (a datetime into SQLite's text)."""
+
+    sql: str
+    order: tuple[str, ...] | None
+    fixed: dict
+    convert: dict
+
+    @classmethod
+    def of(cls, statement, dialect) -> _Prepared:
+        compiled = statement.compile(dialect=dialect)
+        convert = {}
+        for name, bind in compiled.binds.items():
+            processor = bind.type.dialect_impl(dialect).bind_processor(dialect)
+            if processor is not None:
+                convert[name] = processor
+        fixed = {k: v for k, v in compiled.params.items() if v is not None}
+        order = tuple(compiled.positiontup) if compiled.positiontup is not None else None
+        return cls(str(compiled), order, fixed, convert)
+
+    def parameters(self, values: dict):
+        values = {**self.fixed, **values}
+        for name, processor in self.convert.items():
+            if name in values:
+                values[name] = processor(values[name])
+        return values if self.order is None else [values[name] for name in self.order]
+
+
+_PREPARED: dict[tuple[str, str], dict[str, _Prepared]] = {}
+
+
+def _prepared(dialect) -> dict[str, _Prepared]:
+    key = (dialect.name, dialect.driver)
+    found = _PREPARED.get(key)
+    if found is None:
+        found = _PREPARED[key] = {name: _Prepared.of(statement, dialect) for name, statement in {
+            "lookup": _LOOKUP, "insert": _INSERT_MESSAGE[dialect.name],
+            "extend": _extend_statement(dialect.name), "exists": _EXISTS, "repeat": _REPEAT,
+            "progress": trips_repository.PROGRESS}.items()}
+    return found
+
+
+class FastLane:
+    """One transaction of a pushed message's common case on a DBAPI connection of the
+    engine's pool: the statements above, compiled once per dialect and run on its cursor
+    without SQLAlchemy's execution around each (the events, the result's machinery), which
+    cost about as much as the database's own work. Begun at once (``BEGIN IMMEDIATE`` on
+    SQLite, as the engine's transactions are); rolled back unless :meth:`commit` was
+    called. The Core functions below do the same on a SQLAlchemy connection."""
+
+    def __init__(self, engine: Engine) -> None:
+        self._statements = _prepared(engine.dialect)
+        self._connection = engine.raw_connection()
+        try:
+            self._cursor = self._connection.cursor()
+            if engine.dialect.name == "sqlite":
+                self._cursor.execute("BEGIN IMMEDIATE")
+        except BaseException:
+            self._connection.close()
+            raise
+        self.postgresql = engine.dialect.name == "postgresql"
+
+    def __enter__(self) -> FastLane:
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.close()
+
+    def _run(self, name: str, values: dict):
+        statement = self._statements[name]
+        self._cursor.execute(statement.sql, statement.parameters(values))
+        return self._cursor
+
+    def placement(self, secret_hash: str, session_key: str) -> Placement | None:
+        """The device whose live secret has this hash (None: no such secret, or the device is
+        revoked) and the latest part of its session ``session_key`` (one query)."""
+        row = self._run("lookup", {"hash": secret_hash, "key": session_key}).fetchone()
+        return None if row is None else Placement(*row)
+
+    def insert_message(self, values: dict) -> bool:
+        """Store a message unless its key (device, session, messageId) is stored already;
+        True when it was stored (one INSERT ... ON CONFLICT DO NOTHING, no exception). On
+        PostgreSQL ``received_at`` is the database's clock, whatever ``values`` says."""
+        return self._run("insert", values).fetchone() is not None
+
+    def message_exists(self, device_id: str, session_key: str, message_id: int) -> str | None:
+        """The push session a stored message belongs to, or None."""
+        row = self._run("exists", {"device_id": device_id, "session_key": session_key,
+                                   "message_id": message_id}).fetchone()
+        return None if row is None else row[0]
+
+    def count_repeat(self, part_id: str) -> None:
+        self._run("repeat", {"part_id": part_id})
+
+    def extend_part(self, part_id: str, *, now, first_ns: int, last_ns: int, message_id: int,
+                    samples: int) -> tuple[int, int, int] | None:
+        """:func:`extend` on the lane: the part extended by one message if it is still
+        recording (its span and samples), else None."""
+        row = self._run("extend", {
+            "part_id": part_id, "now": now, "add_samples": samples, "first_ns": first_ns,
+            "last_ns": last_ns, "message_id": message_id}).fetchone()
+        return None if row is None else (int(row[0]), int(row[1]), int(row[2]))
+
+    def set_progress(self, trip_id: str, *, duration_s: float, samples: int) -> None:
+        """``app.trips.repository.set_progress`` on the lane."""
+        self._run("progress", {"trip_id": trip_id, "duration_s": duration_s,
+                               "samples": samples})
+
+    def commit(self) -> None:
+        self._connection.commit()
+
+    def close(self) -> None:
+        """Back to the pool, which rolls back what was not committed."""
+        self._connection.close()
 
 
 def revoke_secrets(session: Session, device_id: str, now: datetime) -> int:

@@ -37,7 +37,7 @@ from datetime import timedelta
 
 import numpy as np
 import orjson
-from sqlalchemy import Connection, Engine
+from sqlalchemy import Engine
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -317,13 +317,14 @@ def receive(*, session: Session, device: Device, msg: Incoming) -> PushAccepted:
                    "again.", field="sessionId")
 
 
-def _fast(conn: Connection, found: repository.Placement, msg: Incoming) -> PushAccepted | None:
-    """The common case, on a plain connection in a few statements built once (no session,
-    no ORM object): the message of a part still recording, not one that would make it too
-    long, nor one of an earlier part. Stored (INSERT ... ON CONFLICT DO NOTHING), the part
-    extended, its trip's progress set; a repeat counted. None when it is not the common case,
-    or when the part was closed meanwhile: the caller rolls back and :func:`receive` places
-    it."""
+def _fast(lane: repository.FastLane, found: repository.Placement,
+          msg: Incoming) -> PushAccepted | None:
+    """The common case, in a few statements compiled once, on the lane's cursor (no
+    session, no ORM object): the message of a part still recording, not one that would make
+    it too long, nor one of an earlier part. Stored (INSERT ... ON CONFLICT DO NOTHING), the
+    part extended, its trip's progress set; a repeat counted. None when it is not the common
+    case, or when the part was closed meanwhile: the caller rolls back and :func:`receive`
+    places it."""
     if found.part_id is None or found.status != SessionStatus.recording \
             or (found.earlier_max_message_id is not None
                 and msg.message_id <= found.earlier_max_message_id) \
@@ -331,25 +332,23 @@ def _fast(conn: Connection, found: repository.Placement, msg: Incoming) -> PushA
                          max(found.last_time_ns, msg.last_ns)):
         return None
     now = utcnow()
-    if not repository.insert_message(conn, {
+    if not lane.insert_message({
             "device_id": found.device_id, "session_key": msg.session_key,
             "message_id": msg.message_id, "push_session_id": found.part_id,
             "first_time_ns": msg.first_ns, "last_time_ns": msg.last_ns,
             "readings": msg.readings, "received_at": now, "data": message_blob(msg.columns)}):
-        stored_in = repository.message_exists(conn, found.device_id, msg.session_key,
-                                              msg.message_id)
+        stored_in = lane.message_exists(found.device_id, msg.session_key, msg.message_id)
         if stored_in != found.part_id:  # stored in another part, or dropped meanwhile
             return None
-        repository.count_repeat(conn, stored_in)
+        lane.count_repeat(stored_in)
         return PushAccepted(outcome="repeat", trip_id=found.trip_id, message_id=msg.message_id)
-    span = repository.extend_part(conn, found.part_id, now=now, first_ns=msg.first_ns,
-                                  last_ns=msg.last_ns, message_id=msg.message_id,
-                                  samples=msg.samples)
+    span = lane.extend_part(found.part_id, now=now, first_ns=msg.first_ns,
+                            last_ns=msg.last_ns, message_id=msg.message_id,
+                            samples=msg.samples)
     if span is None:  # closed since the look-up
         return None
     first, last, samples = span
-    trips_repository.set_progress(conn, found.trip_id, duration_s=(last - first) / 1e9,
-                                  samples=samples)
+    lane.set_progress(found.trip_id, duration_s=(last - first) / 1e9, samples=samples)
     return PushAccepted(outcome="stored", trip_id=found.trip_id, message_id=msg.message_id)
 
 
@@ -364,34 +363,29 @@ def push(*, engine: Engine, session_factory: sessionmaker[Session], secret: str,
     committed before it returns: 404 for a secret that is not live (before any word on the
     body), 422 for a body that is not the app's. The device and the session's latest part
     come in one query, and the common case is stored by :func:`_fast` in the same
-    transaction of a plain connection; anything else by :func:`receive`, in a session."""
+    transaction, on a DBAPI connection (``repository.FastLane``); anything else by
+    :func:`receive`, in a session."""
     if len(secret) > 200:
         raise NotFound(_NO_SUCH_URL, field="secret")
     secret_hash = hash_token(secret)
     try:
         msg = read_message(data)
     except InvalidInput:
-        with engine.connect() as conn:
-            if repository.placement(conn, secret_hash, "") is None:
+        with repository.FastLane(engine) as lane:
+            if lane.placement(secret_hash, "") is None:
                 raise NotFound(_NO_SUCH_URL, field="secret") from None
         raise
-    with engine.connect() as conn:
-        transaction = conn.begin()
-        try:
-            found = repository.placement(conn, secret_hash, msg.session_key)
-            if found is None:
-                raise NotFound(_NO_SUCH_URL, field="secret")
-            if msg.readings == 0:
-                accepted = PushAccepted(outcome="empty", trip_id=None,
-                                        message_id=msg.message_id)
-            else:
-                accepted = _fast(conn, found, msg)
-            if accepted is not None:
-                transaction.commit()
-                return accepted
-        finally:
-            if transaction.is_active:
-                transaction.rollback()
+    with repository.FastLane(engine) as lane:
+        found = lane.placement(secret_hash, msg.session_key)
+        if found is None:
+            raise NotFound(_NO_SUCH_URL, field="secret")
+        if msg.readings == 0:
+            accepted = PushAccepted(outcome="empty", trip_id=None, message_id=msg.message_id)
+        else:
+            accepted = _fast(lane, found, msg)
+        if accepted is not None:
+            lane.commit()
+            return accepted
     with session_factory() as session:
         accepted = receive(session=session, device=session.get(Device, found.device_id),
                            msg=msg)

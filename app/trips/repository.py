@@ -23,7 +23,8 @@ def lock(session: Session, trip_id: str) -> Trip | None:
     )
 
 
-_PROGRESS = (update(Trip.__table__)
+#: The statement of :func:`set_progress` (also run on a DBAPI cursor: ``app.push.repository``).
+PROGRESS = (update(Trip.__table__)
              .where(Trip.__table__.c.id == bindparam("trip_id"),
                     Trip.__table__.c.status == TripStatus.recording)
              .values(duration_s=bindparam("duration_s"), samples=bindparam("samples")))
@@ -34,7 +35,7 @@ def set_progress(session: Session | Connection, trip_id: str, *, duration_s: flo
     """A trip still recording (pushed live): its duration and samples so far (a statement
     built once, on the connection: each pushed message runs it)."""
     conn = session.connection() if isinstance(session, Session) else session
-    conn.execute(_PROGRESS, {"trip_id": trip_id, "duration_s": duration_s,
+    conn.execute(PROGRESS, {"trip_id": trip_id, "duration_s": duration_s,
                                              "samples": samples})
 
 
