@@ -29,6 +29,7 @@ from app.importers.native import NativeTrip
 from app.ogc import endpoints as ogc
 from app.push.endpoints import hide_push_secrets, install_push_lane
 from app.push.endpoints import router as push_router
+from app.push.writer import stop_writer
 from app.roughness.endpoints import router as roughness_router
 from app.run import job_runners, migrate
 from app.tiles.endpoints import router as tiles_router
@@ -94,6 +95,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
+            stop_writer(runtime)
             runtime.stop()
 
     app = FastAPI(

@@ -1,16 +1,20 @@
 """Where one Sensor Logger push message's time goes in the API process, in-process (no HTTP).
 
     python benchmarks/push_profile.py                 # SQLite file, 20 phones x 30 messages
+    python benchmarks/push_profile.py --at-once 20    # 20 phones posting at the same time
     python benchmarks/push_profile.py --postgres URL  # a PostgreSQL database (migrated here)
     python benchmarks/push_profile.py --cprofile 25   # also the 25 heaviest functions
 
 The app (``app.main.create_app``, its lifespan run, the embedded worker off so that only the
-route is measured) is called as an ASGI application, one ``POST /v1/push/sensorlogger/{secret}``
-after the other, with the messages of ``benchmarks/api.py``'s simulated drive. It prints the
-wall time per message and how it splits: every SQL statement by kind (from SQLAlchemy's
-cursor events) and the commit, the JSON reading (``orjson.loads``), and the rest (FastAPI,
-validation, the readings' checks, compression). HTTP itself (uvicorn's parser, the client)
-is not in it: ``benchmarks/api.py --push`` measures the whole.
+route is measured) is called as an ASGI application with the messages of
+``benchmarks/api.py``'s simulated drive, one after the other (or ``--at-once`` together, so
+that the push threads store them in batches). It prints the wall and CPU time per message
+and how it splits: the statements of the common case on their DBAPI cursor
+(``app.push.repository.FastLane``), those of the slow path (SQLAlchemy's cursor events) and
+the commits, reading the message (``app.push.service.read_message``: the JSON, its checks,
+the columns), and the rest (the HTTP framework, the hand-off to the push thread, the slow
+path's ORM). HTTP itself (uvicorn's parser, the client) is not in it:
+``benchmarks/api.py --push`` measures the whole.
 """
 
 from __future__ import annotations
@@ -81,6 +85,9 @@ def main() -> None:
     p.add_argument("--phones", type=int, default=20)
     p.add_argument("--seconds", type=float, default=30.0)
     p.add_argument("--postgres", help="a PostgreSQL URL (its database is migrated)")
+    p.add_argument("--at-once", type=int, default=1,
+                   help="phones posting at the same time (their messages are then stored "
+                   "in batches: the batch sizes are printed)")
     p.add_argument("--cprofile", type=int, default=0,
                    help="print the N heaviest functions (the route's thread hand-off is then "
                    "made a direct call, so that the profile sees what the thread does)")
@@ -132,51 +139,68 @@ def main() -> None:
 
         engine.dialect.do_commit = timed_commit
 
-        import orjson
-
-        parse = [0.0]
-        real_loads = orjson.loads
-
-        def timed_loads(data):
-            t = time.perf_counter()
-            try:
-                return real_loads(data)
-            finally:
-                parse[0] += time.perf_counter() - t
-
+        # the common case's statements, on the lane's DBAPI cursor (no SQLAlchemy events)
+        import app.push.repository as push_repository
         import app.push.service as push_service
-        push_service.orjson = type("orjson", (), {"loads": staticmethod(timed_loads),
-                                                  "dumps": staticmethod(orjson.dumps),
-                                                  "JSONDecodeError": orjson.JSONDecodeError})
+
+        lane = push_repository.FastLane
+        originals = {name: getattr(lane, name) for name in ("__init__", "_run", "commit")}
+
+        def timed(key, f):
+            def wrapper(*a, **kw):
+                t = time.perf_counter()
+                try:
+                    return f(*a, **kw)
+                finally:
+                    sql[key(*a)].append(time.perf_counter() - t)
+            return wrapper
+
+        lane.__init__ = timed(lambda *a: "lane: pool checkout and BEGIN", originals["__init__"])
+        lane._run = timed(lambda self, name, values: f"lane: {name}", originals["_run"])
+        lane.commit = timed(lambda *a: "lane: COMMIT", originals["commit"])
+        batches: list[int] = []
+        real_batch = push_service.push_batch
+
+        def counted_batch(**kw):
+            batches.append(len(kw["messages"]))
+            return real_batch(**kw)
+
+        push_service.push_batch = counted_batch
+        real_read = push_service.read_message
+        push_service.read_message = timed(lambda *a: "read", real_read)
         bodies = [[t.replace("@@SESSION@@", f"profile-{k}").encode() for t in templates]
                   for k in range(args.phones)]
+
+        async def one(k: int, i: int) -> None:
+            status, text = await _post(app, paths[k], bodies[k][i])
+            if status != 200:
+                raise RuntimeError(f"{status} {text[:200]!r}")
 
         async def push_all() -> int:
             n = 0
             for i in range(len(templates)):
-                for k in range(args.phones):
-                    status, text = await _post(app, paths[k], bodies[k][i])
-                    if status != 200:
-                        raise RuntimeError(f"{status} {text[:200]!r}")
-                    n += 1
+                for k0 in range(0, args.phones, args.at_once):
+                    ks = range(k0, min(args.phones, k0 + args.at_once))
+                    await asyncio.gather(*(one(k, i) for k in ks))
+                    n += len(ks)
             return n
 
         profiler = cProfile.Profile() if args.cprofile else None
-        if profiler:
-            from concurrent.futures import Executor, Future
-
+        if profiler:  # the push thread's work inline, so that the profile sees it
             import app.push.endpoints as push_endpoints
+            from app.push.writer import PushWriter
 
-            class Inline(Executor):
-                def submit(self, fn, /, *a, **kw):
-                    future = Future()
-                    try:
-                        future.set_result(fn(*a, **kw))
-                    except BaseException as exc:
-                        future.set_exception(exc)
-                    return future
+            inline = object.__new__(PushWriter)
+            inline.runtime = app.state.runtime
 
-            push_endpoints._push_threads = lambda runtime: Inline()
+            class Inline:
+                async def store(self, secret, body, encoding):
+                    answer = inline._store([(secret, body, encoding, None, None)])[0]
+                    if isinstance(answer, Exception):
+                        raise answer
+                    return answer
+
+            push_endpoints.writer_of = lambda runtime: Inline()
         t0, cpu0 = time.perf_counter(), time.process_time()
         if profiler:
             profiler.enable()
@@ -184,8 +208,11 @@ def main() -> None:
         if profiler:
             profiler.disable()
         wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
-        push_service.orjson = orjson
         engine.dialect.do_commit = original_commit
+        for name, f in originals.items():
+            setattr(lane, name, f)
+        push_service.push_batch, push_service.read_message = real_batch, real_read
+        reading = sql.pop("read", [])  # read_message: a row of its own
 
     backend = "PostgreSQL" if args.postgres else "SQLite"
     print(f"{n} messages ({args.phones} phones x {len(templates)}), {backend}, in-process: "
@@ -199,11 +226,15 @@ def main() -> None:
         print(f"| SQL {kind} | {1000 * sum(times) / n:.3f} | {len(times) / n:.2f} |")
     accounted += sum(commits)
     print(f"| COMMIT | {1000 * sum(commits) / n:.3f} | {len(commits) / n:.2f} |")
-    accounted += parse[0]
-    print(f"| JSON (orjson.loads) | {1000 * parse[0] / n:.3f} | 1 |")
-    print(f"| the rest (FastAPI, checks, compression, ORM) | {1000 * (wall - accounted) / n:.3f} "
-          "| |")
+    accounted += sum(reading)
+    print(f"| reading the message (JSON, checks, columns) | {1000 * sum(reading) / n:.3f} "
+          f"| {len(reading) / n:.2f} |")
+    print(f"| the rest (HTTP framework, hand-off, the slow path's ORM) | "
+          f"{1000 * (wall - accounted) / n:.3f} | |")
     print(f"| total | {1000 * wall / n:.3f} | |")
+    if batches:
+        print(f"\nBatches: {len(batches)}, {n / len(batches):.1f} messages each on average, "
+              f"{max(batches)} at most")
     if profiler:
         print()
         stats = pstats.Stats(profiler)

@@ -150,7 +150,7 @@ class Settings(BaseSettings):
     #: motion sensor at 200 Hz is about 2.5 MB of the app's JSON.
     push_max_message_bytes: int = Field(default=4 * 1024 * 1024, ge=1024)
     #: Threads of one API process that store push messages at once; 0: one on SQLite (one
-    #: writer at a time), four on PostgreSQL (``app.push.endpoints.PUSH_THREADS``).
+    #: writer at a time), four on PostgreSQL (``app.push.writer.PUSH_THREADS``).
     push_threads: int = Field(default=0, ge=0, le=64)
 
     @property

@@ -5,14 +5,10 @@ takes it out of the access log's lines."""
 
 from __future__ import annotations
 
-import asyncio
 import logging
 import re
-import weakref
-from concurrent.futures import ThreadPoolExecutor
 from typing import Annotated
 
-import orjson
 from fastapi import APIRouter, Path, Request, Response
 from starlette.routing import Route
 
@@ -26,7 +22,7 @@ from app.core.errors import (
 from app.devices.deps import CurrentDevice
 from app.push import service
 from app.push.schemas import PushAccepted, PushUrl
-from app.trips.transport import decode_transfer
+from app.push.writer import writer_of
 
 router = APIRouter(tags=["push"])
 
@@ -86,44 +82,8 @@ def revoke_push_url(session: SessionDep, device: CurrentDevice) -> Response:
     return Response(status_code=204)
 
 
-#: Threads that store push messages at once in each API process, by database, unless
-#: PAVETRACE_PUSH_THREADS says: the work is mostly Python (one thread at a time under the
-#: GIL) and SQLite writes one transaction at a time, so that more threads there only wait on
-#: each other (the pool, the write lock, the GIL): 100 phones pushing on this 2-core machine
-#: (benchmarks/api.py --push) were taken at 297, 268 and 252 messages a second by 1, 2 and 8
-#: threads, which used 3.1, 3.6 and 3.9 ms of CPU a message. On PostgreSQL a thread also
-#: waits on the network for each statement, which others use.
-PUSH_THREADS = {"sqlite": 1, "postgresql": 4}
-_executors: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def _push_threads(runtime) -> ThreadPoolExecutor:
-    """The push threads of this runtime's database (a pool of their own: a hand-off to it
-    costs a fraction of one through anyio, as the sync routes' shared pool takes)."""
-    engine = runtime.engine
-    executor = _executors.get(engine)
-    if executor is None:
-        threads = runtime.settings.push_threads or PUSH_THREADS.get(engine.dialect.name, 1)
-        executor = _executors[engine] = ThreadPoolExecutor(
-            threads, thread_name_prefix="pavetrace-push")
-        weakref.finalize(engine, executor.shutdown, wait=False)
-    return executor
-
-
 Secret = Annotated[str, Path(min_length=1, max_length=200,
                              description="The secret of the device's push URL")]
-
-
-def _receive(runtime, secret: str, body: bytes, content_encoding: str | None) -> bytes:
-    """The message from its body to its stored answer, committed before it returns (the
-    route's one hand-off to a thread: no database work on the event loop, and no session
-    dependency, whose opening and closing would be two more)."""
-    settings = runtime.settings
-    data = decode_transfer(body, content_encoding, settings,
-                           limit=settings.push_max_message_bytes)
-    accepted = service.push(engine=runtime.engine, session_factory=runtime.session_factory,
-                            secret=secret, data=data)
-    return orjson.dumps(accepted.model_dump())
 
 
 def _too_large(limit: int) -> PayloadTooLarge:
@@ -133,7 +93,8 @@ def _too_large(limit: int) -> PayloadTooLarge:
 
 async def _answer(runtime, secret: str, headers: dict[bytes, bytes], receive) -> bytes:
     """The body read (413 over the limit, by its Content-Length or as it streams in), then
-    stored in a push thread; the answer's JSON."""
+    stored by the push threads (``app.push.writer``: no database work on the event loop);
+    the answer's JSON, once committed."""
     limit = runtime.settings.push_max_message_bytes
     declared = headers.get(b"content-length", b"")
     if declared.isdigit() and int(declared) > limit:
@@ -150,9 +111,8 @@ async def _answer(runtime, secret: str, headers: dict[bytes, bytes], receive) ->
         if not message.get("more_body", False):
             break
     encoding = headers.get(b"content-encoding")
-    return await asyncio.get_running_loop().run_in_executor(
-        _push_threads(runtime), _receive, runtime, secret, bytes(body),
-        None if encoding is None else encoding.decode("latin-1"))
+    return await writer_of(runtime).store(
+        secret, bytes(body), None if encoding is None else encoding.decode("latin-1"))
 
 
 class PushLane:

@@ -92,6 +92,10 @@ _EXISTS = (select(_messages.c.push_session_id)
            .where(_messages.c.device_id == bindparam("device_id"),
                   _messages.c.session_key == bindparam("session_key"),
                   _messages.c.message_id == bindparam("message_id")))
+_DELETE = (delete(_messages)
+           .where(_messages.c.device_id == bindparam("device_id"),
+                  _messages.c.session_key == bindparam("session_key"),
+                  _messages.c.message_id == bindparam("message_id")))
 _REPEAT = (update(_sessions).where(_sessions.c.id == bindparam("part_id"))
            .values(repeats=_sessions.c.repeats + 1))
 
@@ -136,6 +140,7 @@ def _prepared(dialect) -> dict[str, _Prepared]:
         found = _PREPARED[key] = {name: _Prepared.of(statement, dialect) for name, statement in {
             "lookup": _LOOKUP, "insert": _INSERT_MESSAGE[dialect.name],
             "extend": _extend_statement(dialect.name), "exists": _EXISTS, "repeat": _REPEAT,
+            "delete": _DELETE,
             "progress": trips_repository.PROGRESS}.items()}
     return found
 
@@ -188,6 +193,11 @@ class FastLane:
         row = self._run("exists", {"device_id": device_id, "session_key": session_key,
                                    "message_id": message_id}).fetchone()
         return None if row is None else row[0]
+
+    def delete_message(self, device_id: str, session_key: str, message_id: int) -> None:
+        """Take back a message this transaction stored."""
+        self._run("delete", {"device_id": device_id, "session_key": session_key,
+                             "message_id": message_id})
 
     def count_repeat(self, part_id: str) -> None:
         self._run("repeat", {"part_id": part_id})

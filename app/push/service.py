@@ -32,6 +32,7 @@ import hashlib
 import logging
 import struct
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import timedelta
 
@@ -322,9 +323,9 @@ def _fast(lane: repository.FastLane, found: repository.Placement,
     """The common case, in a few statements compiled once, on the lane's cursor (no
     session, no ORM object): the message of a part still recording, not one that would make
     it too long, nor one of an earlier part. Stored (INSERT ... ON CONFLICT DO NOTHING), the
-    part extended, its trip's progress set; a repeat counted. None when it is not the common
-    case, or when the part was closed meanwhile: the caller rolls back and :func:`receive`
-    places it."""
+    part extended, its trip's progress set; a repeat counted. None, with nothing of it
+    written, when it is not the common case, or when the part was closed meanwhile:
+    :func:`receive` places it (the transaction holds other messages too)."""
     if found.part_id is None or found.status != SessionStatus.recording \
             or (found.earlier_max_message_id is not None
                 and msg.message_id <= found.earlier_max_message_id) \
@@ -345,7 +346,8 @@ def _fast(lane: repository.FastLane, found: repository.Placement,
     span = lane.extend_part(found.part_id, now=now, first_ns=msg.first_ns,
                             last_ns=msg.last_ns, message_id=msg.message_id,
                             samples=msg.samples)
-    if span is None:  # closed since the look-up
+    if span is None:  # closed since the look-up: the message goes, as if never tried
+        lane.delete_message(found.device_id, msg.session_key, msg.message_id)
         return None
     first, last, samples = span
     lane.set_progress(found.trip_id, duration_s=(last - first) / 1e9, samples=samples)
@@ -359,38 +361,91 @@ _NO_SUCH_URL = ("This push URL is not valid (revoked, replaced by a newer one, o
 
 def push(*, engine: Engine, session_factory: sessionmaker[Session], secret: str,
          data: bytes) -> PushAccepted:
-    """One pushed message (its body, decoded), from the secret of its URL to its answer,
-    committed before it returns: 404 for a secret that is not live (before any word on the
-    body), 422 for a body that is not the app's. The device and the session's latest part
-    come in one query, and the common case is stored by :func:`_fast` in the same
-    transaction, on a DBAPI connection (``repository.FastLane``); anything else by
-    :func:`receive`, in a session."""
-    if len(secret) > 200:
-        raise NotFound(_NO_SUCH_URL, field="secret")
-    secret_hash = hash_token(secret)
+    """One pushed message (its body, decoded): :func:`push_batch` of one, its error raised."""
+    answer = push_batch(engine=engine, session_factory=session_factory,
+                        messages=[(secret, data)])[0]
+    if isinstance(answer, BaseException):
+        raise answer
+    return answer
+
+
+#: What :func:`push_batch` answers for a message: what it became, or why not.
+Answer = PushAccepted | Exception
+
+
+def push_batch(*, engine: Engine, session_factory: sessionmaker[Session],
+               messages: Sequence[tuple[str, bytes]]) -> list[Answer]:
+    """Pushed messages (the secret of each one's URL and its body, decoded), each to its
+    answer, all committed before it returns, in one transaction for their common case (one
+    commit for all the messages that came at once; the rule is the same as one at a time:
+    every message is stored before its 200): 404 for a secret that is not live (before any
+    word on the body), 422 for a body that is not the app's, an answer each (never raised).
+    The device and the session's latest part come in one query, and the common case is
+    stored by :func:`_fast` on a DBAPI connection (``repository.FastLane``); anything else by
+    :func:`receive`, in a session of its own, after that commit. Should the transaction fail,
+    each message is tried again alone."""
+    answers: list[Answer | None] = [None] * len(messages)
+    read: list[tuple[int, str, Incoming | InvalidInput]] = []
+    for i, (secret, data) in enumerate(messages):
+        if len(secret) > 200:
+            answers[i] = NotFound(_NO_SUCH_URL, field="secret")
+            continue
+        try:
+            read.append((i, hash_token(secret), read_message(data)))
+        except InvalidInput as exc:
+            read.append((i, hash_token(secret), exc))
+    later: list[tuple[int, repository.Placement, Incoming]] = []
+    if read:
+        try:
+            with repository.FastLane(engine) as lane:
+                for i, secret_hash, msg in read:
+                    answers[i], slow = _in_lane(lane, secret_hash, msg)
+                    if slow is not None:
+                        later.append((i, slow, msg))
+                lane.commit()
+        except Exception:
+            if len(messages) == 1:
+                raise
+            log.exception("%d push messages could not be stored at once; each is tried "
+                          "alone", len(messages))
+            return [_alone(engine, session_factory, secret, data)
+                    for secret, data in messages]
+    for i, found, msg in later:
+        try:
+            with session_factory() as session:
+                answers[i] = receive(session=session,
+                                     device=session.get(Device, found.device_id), msg=msg)
+                session.commit()  # no job: a trip is queued by the sweep's close
+        except Exception as exc:
+            if len(messages) == 1:
+                raise
+            answers[i] = exc
+    return answers
+
+
+def _in_lane(lane: repository.FastLane, secret_hash: str, msg: Incoming | InvalidInput
+             ) -> tuple[Answer | None, repository.Placement | None]:
+    """One message in the batch's transaction: its answer, or the placement that
+    :func:`receive` needs to place it after the commit."""
+    if isinstance(msg, InvalidInput):
+        if lane.placement(secret_hash, "") is None:
+            return NotFound(_NO_SUCH_URL, field="secret"), None
+        return msg, None
+    found = lane.placement(secret_hash, msg.session_key)
+    if found is None:
+        return NotFound(_NO_SUCH_URL, field="secret"), None
+    if msg.readings == 0:
+        return PushAccepted(outcome="empty", trip_id=None, message_id=msg.message_id), None
+    accepted = _fast(lane, found, msg)
+    return (accepted, None) if accepted is not None else (None, found)
+
+
+def _alone(engine: Engine, session_factory: sessionmaker[Session], secret: str,
+           data: bytes) -> Answer:
     try:
-        msg = read_message(data)
-    except InvalidInput:
-        with repository.FastLane(engine) as lane:
-            if lane.placement(secret_hash, "") is None:
-                raise NotFound(_NO_SUCH_URL, field="secret") from None
-        raise
-    with repository.FastLane(engine) as lane:
-        found = lane.placement(secret_hash, msg.session_key)
-        if found is None:
-            raise NotFound(_NO_SUCH_URL, field="secret")
-        if msg.readings == 0:
-            accepted = PushAccepted(outcome="empty", trip_id=None, message_id=msg.message_id)
-        else:
-            accepted = _fast(lane, found, msg)
-        if accepted is not None:
-            lane.commit()
-            return accepted
-    with session_factory() as session:
-        accepted = receive(session=session, device=session.get(Device, found.device_id),
-                           msg=msg)
-        session.commit()  # no job: a trip is queued by the sweep's close
-        return accepted
+        return push(engine=engine, session_factory=session_factory, secret=secret, data=data)
+    except Exception as exc:
+        return exc
 
 
 # -- closing sessions (a step of the sweep) ------------------------------------------------
