@@ -69,6 +69,7 @@ from typing import NamedTuple
 
 import msgspec
 import numpy as np
+import orjson
 
 from app.engine.recording import VehicleHints
 from app.importers.archive import Members
@@ -750,8 +751,14 @@ def push_span(columns: PushColumns) -> tuple[int, int] | None:
     return min(t[0] for t in times), max(t[1] for t in times)
 
 
-def _cell(value: float) -> str:
-    return "" if value != value else repr(value)
+def _cells(values: np.ndarray) -> list[str]:
+    """A column's numbers as the CSV's cells: each the shortest text that reads back as the
+    same float (orjson's, a quarter of the time ``repr`` takes; ``-4.7e-6`` where repr
+    writes ``-4.7e-06``), a value not known (NaN, JSON's null) an empty cell."""
+    cells = orjson.dumps(values.tolist()).decode()[1:-1].split(",")
+    if np.isnan(values).any():
+        cells = ["" if c == "null" else c for c in cells]
+    return cells
 
 
 def push_export_zip(parts: list[PushColumns]) -> bytes:
@@ -759,12 +766,14 @@ def push_export_zip(parts: list[PushColumns]) -> bytes:
     CSV export the app would have written: one ``<Sensor>.csv`` per sensor with the columns
     ``time`` and the sensor's fields, rows in time order; numbers exactly as pushed (a
     missing location value is an empty cell, which :func:`read_members` reads as not known).
+    The members are stored, not deflated: the caller compresses the whole once (as every
+    raw upload is kept gzipped), which deflating them first would only make twice the work.
     """
     import io
     import zipfile
 
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
         for key, (stem, fields) in PUSH_SENSORS.items():
             found = [p[key] for p in parts if key in p and len(p[key].time)]
             if not found:
@@ -772,9 +781,9 @@ def push_export_zip(parts: list[PushColumns]) -> bytes:
             times = np.concatenate([c.time for c in found])
             values = np.concatenate([c.values.reshape(-1, len(fields)) for c in found])
             order = np.argsort(times, kind="stable")
-            lines = ["time," + ",".join(fields)]
-            lines += [",".join([str(t), *map(_cell, row)])
-                      for t, row in zip(times[order].tolist(), values[order].tolist(),
-                                        strict=True)]
-            zf.writestr(f"{stem}.csv", "\n".join(lines) + "\n")
+            values = values[order]
+            columns = [list(map(str, times[order].tolist()))]
+            columns += [_cells(values[:, j]) for j in range(len(fields))]
+            rows = map(",".join, zip(*columns, strict=True))
+            zf.writestr(f"{stem}.csv", "\n".join(["time," + ",".join(fields), *rows]) + "\n")
     return buf.getvalue()
