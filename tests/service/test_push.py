@@ -15,9 +15,11 @@ import hashlib
 import json
 import os
 import signal
+import zlib
 
 import httpx
 import numpy as np
+import orjson
 import pytest
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
@@ -26,8 +28,12 @@ from sqlalchemy import func, select, update
 
 from app.anomalies.geo import distance_m
 from app.fleet.phone import PushingPhone, unreliable_delivery
+from app.importers.sensorlogger import PUSH_SENSORS
 from app.main import create_app
+from app.push import repository, service
+from app.push.endpoints import PushLane
 from app.push.models import PushMessage, PushSecret, PushSession
+from app.push.schemas import PushAccepted
 from app.simulator.export import sensorlogger_zip
 from app.simulator.halfcar import random_car
 from app.simulator.push import sensorlogger_push_messages
@@ -284,6 +290,86 @@ def test_messages_that_are_not_the_apps_are_refused_with_a_sentence(embedded):
         r = embedded.post(path, json=body)
         assert r.json() == {"outcome": "empty", "trip_id": None, "message_id": 0}
     assert _rows(embedded, PushSession, device_id=phone.device_id) == 1
+
+
+def test_messages_that_come_at_once_are_stored_in_one_transaction_each_answered(embedded,
+                                                                               drive):
+    """What the push threads do with the messages waiting when one is free: one transaction,
+    and for each message the answer it would have had alone."""
+    phone = PushingPhone(embedded, "at once")
+    secret = phone.push_url().rsplit("/", 1)[1]
+    messages = sensorlogger_push_messages(drive.recording, session_id="at once")
+    trip_id = phone.push(messages[0]).json()["trip_id"]
+    runtime = embedded.app.state.runtime
+    body = [json.dumps(m).encode() for m in messages]
+    answers = service.push_batch(
+        engine=runtime.engine, session_factory=runtime.session_factory, messages=[
+            (secret, body[2]), (secret, body[1]), (secret, body[2]),  # late, and twice
+            ("no-such-secret", body[3]), (secret, b"not json"),
+            (secret, json.dumps({**messages[3], "sessionId": "another"}).encode())])
+    said = [(a.outcome, a.trip_id == trip_id) if isinstance(a, PushAccepted)
+            else (a.status_code, a.field) for a in answers]
+    assert said == [("stored", True), ("stored", True), ("repeat", True), (404, "secret"),
+                    (422, "body"), ("stored", False)]  # a new session: its own trip
+    assert _rows(embedded, PushMessage, device_id=phone.device_id) == 4
+    with runtime.session_factory() as s:
+        part = s.scalar(select(PushSession).where(PushSession.trip_id == trip_id))
+    assert (part.messages, part.repeats, part.max_message_id) == (3, 1, 2)
+
+
+def test_a_message_whose_part_closed_under_it_leaves_no_row_in_its_batch(embedded, drive):
+    """On PostgreSQL the sweep may close a part between the look-up and the update of a
+    message's transaction: the message is taken back there and then (the others of its batch
+    stay), so that the slow path places it, rather than leaving it in the closed part."""
+    phone = PushingPhone(embedded, "closed under it")
+    secret = phone.push_url().rsplit("/", 1)[1]
+    messages = sensorlogger_push_messages(drive.recording, session_id="closed under it")
+    phone.push(messages[0])
+    msg = service.read_message(json.dumps(messages[1]).encode())
+    with repository.FastLane(embedded.app.state.runtime.engine) as lane:
+        found = lane.placement(hashlib.sha256(secret.encode()).hexdigest(), msg.session_key)
+        lane._cursor.execute("UPDATE push_sessions SET status = 'closed' WHERE id = ?",
+                             (found.part_id,))  # the other transaction's close, here
+        assert service._fast(lane, found, msg) is None
+        assert lane.message_exists(found.device_id, msg.session_key, msg.message_id) is None
+
+
+def test_messages_stored_by_the_version_before_are_still_read():
+    """A session recording when the service is upgraded closes with the messages it stored
+    before: zlib-compressed JSON columns, nulls for a location's values not known."""
+    t0 = 1_767_225_600_000_000_000
+    stored = zlib.compress(orjson.dumps({
+        "accelerometer": {"time": [t0, t0 + 10**7], "x": [0.1, 0.2], "y": [0.3, 0.4],
+                          "z": [9.8, 9.7]},
+        "location": {"time": [t0], **{f: [None if f == "speed" else 1.5]
+                                      for f in PUSH_SENSORS["location"][1]}}}), 1)
+    columns = service.read_blob(stored)
+    np.testing.assert_array_equal(columns["accelerometer"].time, [t0, t0 + 10**7])
+    np.testing.assert_array_equal(columns["accelerometer"].values,
+                                  [[0.1, 0.3, 9.8], [0.2, 0.4, 9.7]])
+    speed = PUSH_SENSORS["location"][1].index("speed")
+    assert np.isnan(columns["location"].values[0, speed])
+    assert np.nansum(columns["location"].values) == 1.5 * 8
+    again = service.read_blob(service.message_blob(columns))
+    for key in columns:
+        np.testing.assert_array_equal(again[key].values, columns[key].values)
+
+
+def test_the_documented_route_answers_as_the_lane_does(embedded_settings, drive):
+    """The lane answers the phones' messages before every route; the documented route stays,
+    sharing its code, and answers an app without the lane the same way."""
+    app = create_app(embedded_settings)
+    lane = app.router.routes.pop(0)
+    assert isinstance(lane.endpoint, PushLane)
+    with TestClient(app) as client:
+        phone = PushingPhone(client, "documented route")
+        path = phone.push_url()
+        message = sensorlogger_push_messages(drive.recording, session_id="route")[0]
+        assert [phone.push(message).json()["outcome"] for _ in range(2)] == ["stored", "repeat"]
+        bad = client.post(path, content=b"not json")
+        assert (bad.status_code, bad.json()["field"]) == (422, "body")
+        gone = client.post(path.rsplit("/", 1)[0] + "/not-a-secret", content=b"{}")
+        assert gone.status_code == 404
 
 
 _JSON = st.recursive(
