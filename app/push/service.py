@@ -394,6 +394,9 @@ def push_batch(*, engine: Engine, session_factory: sessionmaker[Session],
             read.append((i, hash_token(secret), read_message(data)))
         except InvalidInput as exc:
             read.append((i, hash_token(secret), exc))
+    # the parts' rows are locked in one order by every batch (a device's sessions in turn),
+    # so that two batches never wait on each other; a session's messages keep theirs
+    read.sort(key=lambda r: (r[1], getattr(r[2], "session_key", "")))
     later: list[tuple[int, repository.Placement, Incoming]] = []
     if read:
         try:
