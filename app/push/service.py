@@ -9,8 +9,8 @@
   and ``messageId``: the app sends each at most once (PUSHING.md: quality of service 0), so
   some are lost, some come late, some twice; a repeat is answered 200 and stored once, a late
   one takes its place by the time of its readings when the session is assembled. What is
-  stored are the readings pavetrace uses (``app.importers.sensorlogger.push_readings``), as
-  compressed JSON columns.
+  stored are the readings pavetrace uses (``app.importers.sensorlogger.read_push_message``),
+  as arrays of numbers (:func:`message_blob`).
 - **A session's first message makes its trip**, ``recording``, listed by ``GET /v1/trips``,
   with its duration and samples so far. A session longer than the longest recording the
   engine accepts (``MAX_DURATION_S``) is closed and goes on as the next part, a trip of its
@@ -30,12 +30,15 @@ from __future__ import annotations
 import gzip
 import hashlib
 import logging
+import struct
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import timedelta
 
+import numpy as np
 import orjson
-from sqlalchemy import Connection, Engine
+from sqlalchemy import Engine
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -46,7 +49,15 @@ from app.devices.models import Device
 from app.devices.service import hash_token, new_token
 from app.engine.recording import MAX_DURATION_S
 from app.importers import UploadError
-from app.importers.sensorlogger import PushColumns, push_export_zip, push_readings, push_span
+from app.importers.sensorlogger import (
+    PUSH_SENSORS,
+    PushColumn,
+    PushColumns,
+    push_export_zip,
+    push_readings,
+    push_span,
+    read_push_message,
+)
 from app.push import repository
 from app.push.models import PushMessage, PushSecret, PushSession, SessionStatus
 from app.push.schemas import PushAccepted
@@ -103,8 +114,7 @@ class Incoming:
     last_ns: int
 
 
-def _text_id(body: dict, name: str, *, required: bool) -> str | None:
-    value = body.get(name)
+def _text_id(value, name: str, *, required: bool) -> str | None:
     if value is None and not required:
         return None
     if isinstance(value, int) and not isinstance(value, bool):
@@ -119,44 +129,95 @@ def _text_id(body: dict, name: str, *, required: bool) -> str | None:
     return value
 
 
-def read_message(data: bytes) -> Incoming:
-    """A push message's body, checked (422 with a sentence for what is wrong)."""
-    try:
-        body = orjson.loads(data)
-    except orjson.JSONDecodeError as exc:
-        raise InvalidInput(f"The body is not valid JSON: {exc}.", field="body") from None
-    if not isinstance(body, dict):
-        raise InvalidInput("The body is not a JSON object; Sensor Logger pushes "
-                           '{"messageId", "sessionId", "deviceId", "payload"}.', field="body")
-    message_id = body.get("messageId")
-    if not isinstance(message_id, int) or isinstance(message_id, bool) \
-            or not 0 <= message_id < 2**62:
+def _message_id(value) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value < 2**62:
         raise InvalidInput("messageId is missing or not a whole number of 0 or more.",
                            field="messageId")
-    session_key = _text_id(body, "sessionId", required=True)
-    app_device = _text_id(body, "deviceId", required=False)
-    if "payload" not in body:
-        raise InvalidInput("payload is missing; it holds the message's readings.",
-                           field="payload")
-    try:
-        columns, samples = push_readings(body["payload"])
-    except UploadError as exc:
-        raise InvalidInput(exc.message, field=exc.field) from None
+    return value
+
+
+def read_message(data: bytes) -> Incoming:
+    """A push message's body, checked (422 with a sentence for what is wrong): as the app
+    sends it, by the compiled schema (``app.importers.sensorlogger.read_push_message``);
+    anything else value by value, which says what is wrong where."""
+    plain = read_push_message(data)
+    if plain is not None:
+        message_id = _message_id(plain.message_id)
+        session_key = _text_id(plain.session_id, "sessionId", required=True)
+        app_device = _text_id(plain.device_id, "deviceId", required=False)
+        columns, samples = plain.columns, plain.samples
+    else:
+        try:
+            body = orjson.loads(data)
+        except orjson.JSONDecodeError as exc:
+            raise InvalidInput(f"The body is not valid JSON: {exc}.", field="body") from None
+        if not isinstance(body, dict):
+            raise InvalidInput("The body is not a JSON object; Sensor Logger pushes "
+                               '{"messageId", "sessionId", "deviceId", "payload"}.',
+                               field="body")
+        message_id = _message_id(body.get("messageId"))
+        session_key = _text_id(body.get("sessionId"), "sessionId", required=True)
+        app_device = _text_id(body.get("deviceId"), "deviceId", required=False)
+        if "payload" not in body:
+            raise InvalidInput("payload is missing; it holds the message's readings.",
+                               field="payload")
+        try:
+            columns, samples = push_readings(body["payload"])
+        except UploadError as exc:
+            raise InvalidInput(exc.message, field=exc.field) from None
     span = push_span(columns)
     first_ns, last_ns = span if span is not None else (0, 0)
     return Incoming(message_id=message_id, session_key=session_key, app_device_id=app_device,
-                    columns=columns, readings=sum(len(c["time"]) for c in columns.values()),
+                    columns=columns, readings=sum(len(c.time) for c in columns.values()),
                     samples=samples, first_ns=first_ns, last_ns=last_ns)
 
 
+#: The start of a message's readings as stored (:func:`message_blob`); what was stored
+#: before it (zlib-compressed JSON columns) is still read.
+BLOB_MAGIC = b"PTPUSH1\n"
+_BLOB_SENSORS = tuple(PUSH_SENSORS)
+#: Per sensor: its index in PUSH_SENSORS and its count of readings (little-endian).
+_BLOB_HEAD = struct.Struct("<BI")
+
+
 def message_blob(columns: PushColumns) -> bytes:
-    """The readings as stored: JSON columns (times as integers, missing values null),
-    zlib level 1."""
-    return zlib.compress(orjson.dumps(columns), 1)
+    """The readings as stored: per sensor its readings' count, then their times (int64) and
+    values (float64, a row a reading), little-endian, as numpy holds them: numbers exactly as
+    pushed, no per-value work (about 13 kB for a second at 100 Hz of four motion sensors)."""
+    parts = [BLOB_MAGIC]
+    for key, column in columns.items():
+        parts.append(_BLOB_HEAD.pack(_BLOB_SENSORS.index(key), len(column.time)))
+        parts.append(column.time.astype("<i8", copy=False).tobytes())
+        parts.append(column.values.astype("<f8", copy=False).tobytes())
+    return b"".join(parts)
 
 
 def read_blob(data: bytes) -> PushColumns:
-    return orjson.loads(zlib.decompress(data))
+    """The readings of :func:`message_blob` (ValueError when they are not)."""
+    if not data.startswith(BLOB_MAGIC):
+        return _read_json_blob(data)
+    view, at, columns = memoryview(data), len(BLOB_MAGIC), {}
+    while at < len(data):
+        index, n = _BLOB_HEAD.unpack_from(view, at)
+        at += _BLOB_HEAD.size
+        key = _BLOB_SENSORS[index]
+        width = len(PUSH_SENSORS[key][1])
+        time = np.frombuffer(view, "<i8", n, at)
+        at += 8 * n
+        values = np.frombuffer(view, "<f8", n * width, at).reshape(n, width)
+        at += 8 * n * width
+        columns[key] = PushColumn(time, values)
+    return columns
+
+
+def _read_json_blob(data: bytes) -> PushColumns:
+    """Readings stored as zlib-compressed JSON columns by the version before (messages that
+    were waiting for their session's close when the service was upgraded)."""
+    stored = orjson.loads(zlib.decompress(data))
+    return {key: PushColumn(np.asarray(column["time"], dtype=np.int64), np.array(
+        [[np.nan if v is None else v for v in column[f]] for f in PUSH_SENSORS[key][1]],
+        dtype=np.float64).T)
+        for key, column in stored.items()}
 
 
 def _new_part(session: Session, device: Device, msg: Incoming, part: int, now) -> PushSession:
@@ -257,13 +318,14 @@ def receive(*, session: Session, device: Device, msg: Incoming) -> PushAccepted:
                    "again.", field="sessionId")
 
 
-def _fast(conn: Connection, found: repository.Placement, msg: Incoming) -> PushAccepted | None:
-    """The common case, on a plain connection in a few statements built once (no session,
-    no ORM object): the message of a part still recording, not one that would make it too
-    long, nor one of an earlier part. Stored (INSERT ... ON CONFLICT DO NOTHING), the part
-    extended, its trip's progress set; a repeat counted. None when it is not the common case,
-    or when the part was closed meanwhile: the caller rolls back and :func:`receive` places
-    it."""
+def _fast(lane: repository.FastLane, found: repository.Placement,
+          msg: Incoming) -> PushAccepted | None:
+    """The common case, in a few statements compiled once, on the lane's cursor (no
+    session, no ORM object): the message of a part still recording, not one that would make
+    it too long, nor one of an earlier part. Stored (INSERT ... ON CONFLICT DO NOTHING), the
+    part extended, its trip's progress set; a repeat counted. None, with nothing of it
+    written, when it is not the common case, or when the part was closed meanwhile:
+    :func:`receive` places it (the transaction holds other messages too)."""
     if found.part_id is None or found.status != SessionStatus.recording \
             or (found.earlier_max_message_id is not None
                 and msg.message_id <= found.earlier_max_message_id) \
@@ -271,25 +333,24 @@ def _fast(conn: Connection, found: repository.Placement, msg: Incoming) -> PushA
                          max(found.last_time_ns, msg.last_ns)):
         return None
     now = utcnow()
-    if not repository.insert_message(conn, {
+    if not lane.insert_message({
             "device_id": found.device_id, "session_key": msg.session_key,
             "message_id": msg.message_id, "push_session_id": found.part_id,
             "first_time_ns": msg.first_ns, "last_time_ns": msg.last_ns,
             "readings": msg.readings, "received_at": now, "data": message_blob(msg.columns)}):
-        stored_in = repository.message_exists(conn, found.device_id, msg.session_key,
-                                              msg.message_id)
+        stored_in = lane.message_exists(found.device_id, msg.session_key, msg.message_id)
         if stored_in != found.part_id:  # stored in another part, or dropped meanwhile
             return None
-        repository.count_repeat(conn, stored_in)
+        lane.count_repeat(stored_in)
         return PushAccepted(outcome="repeat", trip_id=found.trip_id, message_id=msg.message_id)
-    span = repository.extend_part(conn, found.part_id, now=now, first_ns=msg.first_ns,
-                                  last_ns=msg.last_ns, message_id=msg.message_id,
-                                  samples=msg.samples)
-    if span is None:  # closed since the look-up
+    span = lane.extend_part(found.part_id, now=now, first_ns=msg.first_ns,
+                            last_ns=msg.last_ns, message_id=msg.message_id,
+                            samples=msg.samples)
+    if span is None:  # closed since the look-up: the message goes, as if never tried
+        lane.delete_message(found.device_id, msg.session_key, msg.message_id)
         return None
     first, last, samples = span
-    trips_repository.set_progress(conn, found.trip_id, duration_s=(last - first) / 1e9,
-                                  samples=samples)
+    lane.set_progress(found.trip_id, duration_s=(last - first) / 1e9, samples=samples)
     return PushAccepted(outcome="stored", trip_id=found.trip_id, message_id=msg.message_id)
 
 
@@ -300,43 +361,94 @@ _NO_SUCH_URL = ("This push URL is not valid (revoked, replaced by a newer one, o
 
 def push(*, engine: Engine, session_factory: sessionmaker[Session], secret: str,
          data: bytes) -> PushAccepted:
-    """One pushed message (its body, decoded), from the secret of its URL to its answer,
-    committed before it returns: 404 for a secret that is not live (before any word on the
-    body), 422 for a body that is not the app's. The device and the session's latest part
-    come in one query, and the common case is stored by :func:`_fast` in the same
-    transaction of a plain connection; anything else by :func:`receive`, in a session."""
-    if len(secret) > 200:
-        raise NotFound(_NO_SUCH_URL, field="secret")
-    secret_hash = hash_token(secret)
-    try:
-        msg = read_message(data)
-    except InvalidInput:
-        with engine.connect() as conn:
-            if repository.placement(conn, secret_hash, "") is None:
-                raise NotFound(_NO_SUCH_URL, field="secret") from None
-        raise
-    with engine.connect() as conn:
-        transaction = conn.begin()
+    """One pushed message (its body, decoded): :func:`push_batch` of one, its error raised."""
+    answer = push_batch(engine=engine, session_factory=session_factory,
+                        messages=[(secret, data)])[0]
+    if isinstance(answer, BaseException):
+        raise answer
+    return answer
+
+
+#: What :func:`push_batch` answers for a message: what it became, or why not.
+Answer = PushAccepted | Exception
+
+
+def push_batch(*, engine: Engine, session_factory: sessionmaker[Session],
+               messages: Sequence[tuple[str, bytes]]) -> list[Answer]:
+    """Pushed messages (the secret of each one's URL and its body, decoded), each to its
+    answer, all committed before it returns, in one transaction for their common case (one
+    commit for all the messages that came at once; the rule is the same as one at a time:
+    every message is stored before its 200): 404 for a secret that is not live (before any
+    word on the body), 422 for a body that is not the app's, an answer each (never raised).
+    The device and the session's latest part come in one query, and the common case is
+    stored by :func:`_fast` on a DBAPI connection (``repository.FastLane``); anything else by
+    :func:`receive`, in a session of its own, after that commit. Should the transaction fail,
+    each message is tried again alone."""
+    answers: list[Answer | None] = [None] * len(messages)
+    read: list[tuple[int, str, Incoming | InvalidInput]] = []
+    for i, (secret, data) in enumerate(messages):
+        if len(secret) > 200:
+            answers[i] = NotFound(_NO_SUCH_URL, field="secret")
+            continue
         try:
-            found = repository.placement(conn, secret_hash, msg.session_key)
-            if found is None:
-                raise NotFound(_NO_SUCH_URL, field="secret")
-            if msg.readings == 0:
-                accepted = PushAccepted(outcome="empty", trip_id=None,
-                                        message_id=msg.message_id)
-            else:
-                accepted = _fast(conn, found, msg)
-            if accepted is not None:
-                transaction.commit()
-                return accepted
-        finally:
-            if transaction.is_active:
-                transaction.rollback()
-    with session_factory() as session:
-        accepted = receive(session=session, device=session.get(Device, found.device_id),
-                           msg=msg)
-        session.commit()  # no job: a trip is queued by the sweep's close
-        return accepted
+            read.append((i, hash_token(secret), read_message(data)))
+        except InvalidInput as exc:
+            read.append((i, hash_token(secret), exc))
+    # the parts' rows are locked in one order by every batch (a device's sessions in turn),
+    # so that two batches never wait on each other; a session's messages keep theirs
+    read.sort(key=lambda r: (r[1], getattr(r[2], "session_key", "")))
+    later: list[tuple[int, repository.Placement, Incoming]] = []
+    if read:
+        try:
+            with repository.FastLane(engine) as lane:
+                for i, secret_hash, msg in read:
+                    answers[i], slow = _in_lane(lane, secret_hash, msg)
+                    if slow is not None:
+                        later.append((i, slow, msg))
+                lane.commit()
+        except Exception:
+            if len(messages) == 1:
+                raise
+            log.exception("%d push messages could not be stored at once; each is tried "
+                          "alone", len(messages))
+            return [_alone(engine, session_factory, secret, data)
+                    for secret, data in messages]
+    for i, found, msg in later:
+        try:
+            with session_factory() as session:
+                answers[i] = receive(session=session,
+                                     device=session.get(Device, found.device_id), msg=msg)
+                session.commit()  # no job: a trip is queued by the sweep's close
+        except Exception as exc:
+            if len(messages) == 1:
+                raise
+            answers[i] = exc
+    return answers
+
+
+def _in_lane(lane: repository.FastLane, secret_hash: str, msg: Incoming | InvalidInput
+             ) -> tuple[Answer | None, repository.Placement | None]:
+    """One message in the batch's transaction: its answer, or the placement that
+    :func:`receive` needs to place it after the commit."""
+    if isinstance(msg, InvalidInput):
+        if lane.placement(secret_hash, "") is None:
+            return NotFound(_NO_SUCH_URL, field="secret"), None
+        return msg, None
+    found = lane.placement(secret_hash, msg.session_key)
+    if found is None:
+        return NotFound(_NO_SUCH_URL, field="secret"), None
+    if msg.readings == 0:
+        return PushAccepted(outcome="empty", trip_id=None, message_id=msg.message_id), None
+    accepted = _fast(lane, found, msg)
+    return (accepted, None) if accepted is not None else (None, found)
+
+
+def _alone(engine: Engine, session_factory: sessionmaker[Session], secret: str,
+           data: bytes) -> Answer:
+    try:
+        return push(engine=engine, session_factory=session_factory, secret=secret, data=data)
+    except Exception as exc:
+        return exc
 
 
 # -- closing sessions (a step of the sweep) ------------------------------------------------
@@ -379,7 +491,8 @@ def close_session(*, session: Session, push_session_id: str, settings: Settings)
         return None
     try:
         export = push_export_zip([read_blob(m.data) for m in messages])
-    except (ValueError, TypeError, KeyError, zlib.error, orjson.JSONDecodeError) as exc:
+    except (ValueError, TypeError, KeyError, IndexError, struct.error, zlib.error,
+            orjson.JSONDecodeError) as exc:
         # stored messages that cannot be put together (none should be: each was checked as
         # it came); retrying at every sweep would hold this session, and the ones behind it,
         # open for ever: the trip fails with a sentence and the session closes
