@@ -13,8 +13,10 @@ so the echo kernel is ``[1/(1+r), 0 ... 0, r/(1+r)]`` with the echo ratio
 so that a road that rises uniformly by 5 cm gives a profile that rises by 5 cm.
 
 The lag (when the wheelbase is not known) comes from the autocorrelation of
-the neighbourhoods of the strongest features, the ratio from the median of
-Peak2/Peak1 over the features whose echo is found, and the deconvolution is a
+the neighbourhoods of the strongest features, with the road's own roughness
+away from them as a second witness (a hump longer than the wheelbase hides the
+echo from the first), the ratio from the median of Peak2/Peak1 over the short
+features whose echo is found, and the deconvolution is a
 Wiener inverse over the whole profile: exact where the kernel's spectrum is
 far from zero, bounded where it is not (with ``r`` near 1 the kernel has zeros
 at wavelengths ``2 L / (2 m + 1)``), with no segment picked by a person.
